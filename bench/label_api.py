@@ -1,0 +1,234 @@
+"""Label API under load: N concurrent labelers (httpx, async) against a real server process.
+
+Each client loops GET /api/v1/pairs/next -> POST /api/v1/labels; one "round" is both requests.
+Reports p50/p99 round latency and labels/s, on SQLite and on PostgreSQL (when reachable).
+
+    .venv/bin/python bench/label_api.py [--clients 200] [--seconds 15] [--workers 2] [--db sqlite,postgresql]
+
+The clients run on the same 2-core machine as the server, so they take CPU from it: the numbers
+are a lower bound for a server with its own machine. Goal: p99 < 50 ms at 200 clients, >= 1000
+labels/s. Last line: one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import httpx
+import numpy as np
+from sqlalchemy import create_engine, insert, text
+from sqlalchemy.engine import make_url
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from server.db.base import utcnow  # noqa: E402
+from server.db.models import Batch, BatchPurpose, Pair, Role, Trajectory, User  # noqa: E402
+from server.migrate import upgrade  # noqa: E402
+from server.security import hash_password  # noqa: E402
+
+PG_ADMIN_URL = os.environ.get(
+    "DEXPREFS_BENCH_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:55432/postgres"
+)
+PASSWORD = "bench-password-1"
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def seed(url: str, clients: int, pairs: int) -> None:
+    engine = create_engine(url)
+    now = utcnow()
+    password_hash = hash_password(PASSWORD)  # one hash for all: the bench measures labeling, not login
+    with engine.begin() as connection:
+        connection.execute(
+            insert(User),
+            [
+                {"username": f"bench-{i}", "password_hash": password_hash, "role": Role.labeler, "active": True,
+                 "created_at": now}
+                for i in range(clients)
+            ],
+        )  # fmt: skip
+        n_traj = pairs + 1
+        connection.execute(
+            insert(Trajectory),
+            [
+                {"task": "HandOver", "length": 75, "n_hands": 2, "npz_path": f"trajectories/{i}/arrays.npz",
+                 "video_status": "none", "created_at": now}
+                for i in range(n_traj)
+            ],
+        )  # fmt: skip
+        first = connection.execute(text("SELECT min(id) FROM trajectory")).scalar()
+        batch_id = connection.execute(
+            insert(Batch).values(purpose=BatchPurpose.train, size=pairs, labels_per_pair=1, created_at=now)
+            .returning(Batch.id)
+        ).scalar()  # fmt: skip
+        rows = [
+            {"batch_id": batch_id, "task": "HandOver", "trajectory_a_id": first + i, "trajectory_b_id": first + i + 1,
+             "labels_wanted": 1, "labels_missing": 1, "created_at": now}
+            for i in range(pairs)
+        ]  # fmt: skip
+        for start in range(0, len(rows), 10_000):
+            connection.execute(insert(Pair), rows[start : start + 10_000])
+    engine.dispose()
+
+
+async def labeler(
+    http: httpx.AsyncClient, name: str, stop_at: float, rounds: list[float], errors: list[str]
+) -> None:
+    token = (await http.post("/api/v1/auth/token", data={"username": name, "password": PASSWORD})).json()
+    headers = {"Authorization": f"Bearer {token['access_token']}"}
+    while time.perf_counter() < stop_at:
+        start = time.perf_counter()
+        pair = await http.get("/api/v1/pairs/next", headers=headers)
+        if pair.status_code == 204:
+            return
+        if pair.status_code != 200:
+            errors.append(f"next {pair.status_code}")
+            continue
+        body = {"pair_id": pair.json()["pair_id"], "choice": "left", "client_token": uuid.uuid4().hex}
+        posted = await http.post("/api/v1/labels", headers=headers, json=body)
+        if posted.status_code != 201:
+            errors.append(f"label {posted.status_code}")
+            continue
+        rounds.append(time.perf_counter() - start)
+
+
+async def load(base: str, clients: int, seconds: float) -> tuple[list[float], list[str], float]:
+    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+    async with httpx.AsyncClient(base_url=base, timeout=60, limits=limits) as http:
+        # Log in first (argon2 is slow on purpose), then measure only labeling.
+        rounds: list[float] = []
+        errors: list[str] = []
+        warm_stop = time.perf_counter() + 2
+        await asyncio.gather(*(labeler(http, f"bench-{i}", warm_stop, [], errors) for i in range(clients)))
+        errors.clear()
+        started = time.perf_counter()
+        stop_at = started + seconds
+        await asyncio.gather(*(labeler(http, f"bench-{i}", stop_at, rounds, errors) for i in range(clients)))
+        return rounds, errors, time.perf_counter() - started
+
+
+def run_one(kind: str, clients: int, seconds: float, workers: int) -> dict[str, float | int | str]:
+    tmp = Path(tempfile.mkdtemp(prefix=f"bench-label-{kind}-"))
+    if kind == "sqlite":
+        url = f"sqlite:///{tmp / 'bench.sqlite'}"
+        drop = None
+    else:
+        admin_url = make_url(PG_ADMIN_URL)
+        name = f"bench_{uuid.uuid4().hex[:8]}"
+        admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
+        with admin.connect() as connection:
+            connection.execute(text(f'CREATE DATABASE "{name}"'))
+        url = admin_url.set(database=name).render_as_string(hide_password=False)
+
+        def drop() -> None:
+            with admin.connect() as connection:
+                connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+            admin.dispose()
+
+    upgrade(url)
+    seed(url, clients, pairs=int(4000 * seconds) + 5000)
+    port = free_port()
+    env = os.environ | {
+        "DEXPREFS_DATABASE_URL": url,
+        "DEXPREFS_BROKER_URL": "memory://",
+        "DEXPREFS_ARTIFACTS_DIR": str(tmp / "artifacts"),
+        "DEXPREFS_SECRET_KEY": "bench-" + "k" * 40,
+        "DEXPREFS_ENVIRONMENT": "test",
+    }
+    server = subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory", "--port", str(port),
+         "--workers", str(workers), "--log-level", "warning", "--no-access-log"],
+        cwd=ROOT, env=env,
+    )  # fmt: skip
+    try:
+        base = f"http://127.0.0.1:{port}"
+        for _ in range(300):
+            try:
+                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        rounds, errors, elapsed = asyncio.run(load(base, clients, seconds))
+    finally:
+        server.terminate()
+        server.wait(20)
+        if drop:
+            drop()
+    latencies = np.array(rounds) * 1000
+    result = {
+        "db": kind,
+        "clients": clients,
+        "workers": workers,
+        "labels": len(rounds),
+        "labels_per_s": round(len(rounds) / elapsed, 1),
+        "p50_ms": round(float(np.percentile(latencies, 50)), 2) if len(rounds) else float("nan"),
+        "p99_ms": round(float(np.percentile(latencies, 99)), 2) if len(rounds) else float("nan"),
+        "errors": len(errors),
+    }
+    print(
+        f"{kind:10s} clients={clients} workers={workers}: {result['labels_per_s']} labels/s, "
+        f"round p50 {result['p50_ms']} ms, p99 {result['p99_ms']} ms, errors {len(errors)}",
+        flush=True,
+    )
+    return result
+
+
+def postgres_reachable() -> bool:
+    try:
+        engine = create_engine(PG_ADMIN_URL)
+        with engine.connect():
+            pass
+        engine.dispose()
+        return True
+    except Exception:  # noqa: BLE001
+        return False
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clients", type=int, default=200)
+    parser.add_argument("--seconds", type=float, default=15)
+    parser.add_argument("--workers", type=int, default=2, help="uvicorn worker processes")
+    parser.add_argument("--db", default="sqlite,postgresql")
+    args = parser.parse_args()
+
+    results = []
+    for kind in args.db.split(","):
+        if kind == "postgresql" and not postgres_reachable():
+            print(f"postgresql: not reachable at {PG_ADMIN_URL} (make services-start), skipped", flush=True)
+            continue
+        results.append(run_one(kind, args.clients, args.seconds, args.workers))
+    sqlite = next((r for r in results if r["db"] == "sqlite"), results[0])
+    print(
+        json.dumps(
+            {
+                "metric": f"labels_per_s_{sqlite['db']}_{args.clients}_clients",
+                "value": sqlite["labels_per_s"],
+                "baseline": None,
+                "ratio": None,
+                "unit": "labels/s",
+                "p99_ms": {r["db"]: r["p99_ms"] for r in results},
+                "p50_ms": {r["db"]: r["p50_ms"] for r in results},
+                "labels_per_s": {r["db"]: r["labels_per_s"] for r in results},
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

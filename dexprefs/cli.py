@@ -1,0 +1,268 @@
+"""The ``dexprefs`` command. Nothing imports this module; it ties server, worker and sim together."""
+
+from __future__ import annotations
+
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TransferSpeedColumn
+
+app = typer.Typer(
+    help="DexPrefs: human preferences for human-like dexterous robot hands.", no_args_is_help=True
+)
+user_app = typer.Typer(help="Accounts.", no_args_is_help=True)
+app.add_typer(user_app, name="user")
+console = Console(stderr=True)
+
+
+def fail(message: str, code: int = 1) -> typer.Exit:
+    first_line = message.strip().splitlines()[0] if message.strip() else "failed"
+    console.print(f"[red]error:[/red] {first_line}", highlight=False, soft_wrap=True)
+    return typer.Exit(code)
+
+
+def _settings():
+    from pydantic import ValidationError
+
+    from server.config import get_settings
+
+    try:
+        return get_settings()
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise fail(f"settings: {first.get('loc', ['?'])[0]}: {first['msg']}") from None
+
+
+@app.command()
+def migrate() -> None:
+    """Bring the database to the newest schema (Alembic upgrade head)."""
+    from server.migrate import upgrade
+
+    settings = _settings()
+    try:
+        upgrade(settings.database_url)
+    except Exception as exc:  # noqa: BLE001  (one readable line, not a traceback)
+        raise fail(f"migration failed on {_redacted(settings.database_url)}: {_first_line(exc)}") from None
+    console.print(f"database at {_redacted(settings.database_url)} is up to date")
+
+
+@user_app.command("add")
+def user_add(
+    username: str,
+    role: Annotated[str, typer.Option(help="labeler or admin")] = "labeler",
+    password: Annotated[
+        str | None, typer.Option(envvar="DEXPREFS_PASSWORD", help="read from DEXPREFS_PASSWORD or prompted")
+    ] = None,
+) -> None:
+    """Create an account."""
+    from pydantic import ValidationError
+
+    from server.db.session import Database
+    from server.schemas.users import UserCreate
+    from server.services.errors import ServiceError
+    from server.services.users import create_user
+
+    if password is None:
+        password = typer.prompt("password", hide_input=True, confirmation_prompt=True)
+    try:
+        body = UserCreate(username=username, password=password, role=role)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise fail(f"{first['loc'][0]}: {first['msg']}", 2) from None
+    database = Database(_settings())
+    try:
+        with database.session() as session:
+            user = create_user(session, body.username, body.password, body.role)
+    except ServiceError as exc:
+        raise fail(exc.message) from None
+    finally:
+        database.dispose()
+    console.print(f"created {user.role.value} {user.username!r} (id {user.id})")
+
+
+@app.command()
+def serve(
+    host: Annotated[str, typer.Option()] = "127.0.0.1",
+    port: Annotated[int, typer.Option()] = 8000,
+    workers: Annotated[int, typer.Option(help="uvicorn worker processes")] = 1,
+) -> None:
+    """Run the API and the labeling pages."""
+    import uvicorn
+
+    _settings()
+    uvicorn.run(
+        "server.app:create_app", factory=True, host=host, port=port, workers=workers, log_level="info"
+    )
+
+
+@app.command()
+def worker(
+    queues: Annotated[str, typer.Option(help="comma-separated: sim, train")] = "sim,train",
+    concurrency: Annotated[int, typer.Option()] = 1,
+) -> None:
+    """Run a Celery worker on the given queues."""
+    os.execvp(sys.executable, _worker_command(queues, concurrency))
+
+
+def _worker_command(queues: str, concurrency: int) -> list[str]:
+    return [
+        sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
+        "-Q", queues, "-c", str(concurrency), "--loglevel", "INFO", "--without-gossip", "--without-mingle",
+    ]  # fmt: skip
+
+
+@app.command()
+def up(
+    host: Annotated[str, typer.Option()] = "127.0.0.1",
+    port: Annotated[int, typer.Option()] = 8000,
+    demo: Annotated[bool, typer.Option(help="create demo data on first start")] = True,
+) -> None:
+    """Migrate, then run the API and one worker on the embedded defaults until Ctrl-C."""
+    settings = _settings()
+    migrate()
+    password_note = _ensure_admin(settings)
+    if demo:
+        _run_demo_once(settings)
+
+    children = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "uvicorn",
+                "server.app:create_app",
+                "--factory",
+                "--host",
+                host,
+                "--port",
+                str(port),
+            ]
+        ),
+        subprocess.Popen(_worker_command("sim,train", 1)),
+    ]
+    console.print(f"\n[bold]DexPrefs is running at http://{host}:{port}/[/bold]  (API docs: /docs)")
+    console.print(password_note)
+    console.print("Ctrl-C stops the API and the worker.\n")
+
+    def stop(*_args: object) -> None:
+        for child in children:
+            if child.poll() is None:
+                child.send_signal(signal.SIGTERM)
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        while all(child.poll() is None for child in children):
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop()
+        for child in children:
+            try:
+                child.wait(15)
+            except subprocess.TimeoutExpired:
+                child.kill()
+    codes = [child.returncode for child in children]
+    if any(code not in (0, -signal.SIGTERM, None) for code in codes):
+        raise fail(f"a process exited with {codes}")
+
+
+def _ensure_admin(settings) -> str:  # type: ignore[no-untyped-def]
+    """On first start, an ``admin`` account with a random password kept in ``var/``."""
+    from sqlalchemy import func, select
+
+    from server.db.models import Role, User
+    from server.db.session import Database
+    from server.services.users import create_user
+
+    note_file = settings.artifacts_dir.parent / "initial-admin-password"
+    database = Database(settings)
+    try:
+        with database.session() as session:
+            if session.scalar(select(func.count(User.id))) == 0:
+                password = secrets.token_urlsafe(12)
+                create_user(session, "admin", password, Role.admin)
+                note_file.parent.mkdir(parents=True, exist_ok=True)
+                note_file.write_text(password + "\n")
+                os.chmod(note_file, 0o600)
+    finally:
+        database.dispose()
+    if note_file.exists():
+        return (
+            f"Log in as [bold]admin[/bold] with password [bold]{note_file.read_text().strip()}[/bold] "
+            f"(kept in {note_file}); add labelers with `dexprefs user add NAME`."
+        )
+    return "Log in with an account made by `dexprefs user add NAME --role admin`."
+
+
+def _run_demo_once(settings) -> None:  # type: ignore[no-untyped-def]
+    marker = settings.artifacts_dir.parent / "demo-done"
+    if marker.exists():
+        return
+    try:
+        from dexprefs import demo as demo_module
+    except ImportError:
+        return
+    demo_module.run(settings, console)
+    marker.write_text(time.strftime("%Y-%m-%dT%H:%M:%S") + "\n")
+
+
+@app.command()
+def export(
+    out: Annotated[Path, typer.Option("--out", "-o", help="zip file to write")] = Path(
+        "dexprefs-preferences.zip"
+    ),
+    batch: Annotated[int | None, typer.Option(help="only this batch")] = None,
+) -> None:
+    """Write the preference dataset (Parquet tables, npz arrays, dataset card) to a zip file."""
+    from server.artifacts import ArtifactStore
+    from server.db.models import Batch
+    from server.db.session import Database
+    from server.services.exports import stream_preferences
+
+    settings = _settings()
+    database = Database(settings)
+    try:
+        if batch is not None:
+            with database.session() as session:
+                if session.get(Batch, batch) is None:
+                    raise fail(f"batch {batch} not found")
+        tmp = out.with_name(out.name + ".part")
+        written = 0
+        columns = (TextColumn("export"), BarColumn(), DownloadColumn(), TransferSpeedColumn())
+        with Progress(*columns, console=console, transient=True) as progress, open(tmp, "wb") as fh:
+            task = progress.add_task("export", total=None)
+            for chunk in stream_preferences(database.sessions, ArtifactStore(settings.artifacts_dir), batch):
+                fh.write(chunk)
+                written += len(chunk)
+                progress.update(task, completed=written)
+        tmp.replace(out)
+    finally:
+        database.dispose()
+    console.print(f"wrote {out} ({written / 1e6:.1f} MB)")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(getattr(exc, "orig", None) or exc).strip()
+    return text.splitlines()[0] if text else exc.__class__.__name__
+
+
+def _redacted(url: str) -> str:
+    from sqlalchemy.engine import make_url
+
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except Exception:  # noqa: BLE001
+        return "<unparseable url>"
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,1 @@
+"""The DexPrefs API process: labeling pages, REST API, SQL storage. Never imports torch or MuJoCo."""

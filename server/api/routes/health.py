@@ -1,0 +1,31 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Response, status
+from sqlalchemy import text
+
+from server.api.deps import DatabaseDep, SettingsDep
+from server.broker import broker_status
+from server.schemas.health import ComponentHealth, Health
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz", response_model=Health)
+def healthz(db: DatabaseDep, settings: SettingsDep, response: Response):
+    """Database and broker reachability; 503 when either is down."""
+    try:
+        with db.engine.connect() as connection:
+            connection.execute(text("SELECT 1"))
+            revision = connection.execute(text("SELECT version_num FROM alembic_version")).scalar()
+        database = ComponentHealth(ok=True, detail=f"{db.engine.dialect.name}, schema revision {revision}")
+    except Exception as exc:  # noqa: BLE001  (any failure is reported, not raised)
+        database = ComponentHealth(ok=False, detail=f"{exc.__class__.__name__}: {exc}"[:300])
+    broker_ok, broker_detail = broker_status(settings.broker_url)
+    health = Health(
+        ok=database.ok and broker_ok,
+        database=database,
+        broker=ComponentHealth(ok=broker_ok, detail=broker_detail),
+    )
+    if not health.ok:
+        response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
+    return health

@@ -1,0 +1,48 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Response, status
+
+from server.api.deps import CurrentLabeler, SessionDep
+from server.db.base import utcnow
+from server.db.models import Label
+from server.repositories import labels as labels_repo
+from server.schemas.labels import LabelCreate, LabelPublic, LabelSummary
+from server.services.labeling import submit_label
+
+router = APIRouter(prefix="/api/v1/labels", tags=["labels"])
+
+
+def to_public(label: Label) -> LabelPublic:
+    return LabelPublic(
+        id=label.id,
+        pair_id=label.pair_id,
+        choice=label.choice,
+        client_token=label.client_token,
+        left_trajectory_id=label.left_trajectory_id,
+        preferred_trajectory_id=label.preferred_trajectory_id,
+        watch_ms=label.watch_ms,
+        tags=list(label.tags or []),
+        created_at=label.created_at,
+    )
+
+
+@router.post(
+    "",
+    response_model=LabelPublic,
+    status_code=status.HTTP_201_CREATED,
+    responses={200: {"description": "the same client_token again: the stored label, nothing new"}},
+)
+def add_label(body: LabelCreate, session: SessionDep, labeler: CurrentLabeler, response: Response):
+    label, created = submit_label(session, labeler.id, body)
+    if not created:
+        response.status_code = status.HTTP_200_OK
+    return to_public(label)
+
+
+@router.get("/summary", response_model=LabelSummary)
+def my_summary(session: SessionDep, labeler: CurrentLabeler):
+    """The caller's label count today (UTC) and in total."""
+    today, total = labels_repo.counts_for(
+        session, labeler.id, utcnow().replace(hour=0, minute=0, second=0, microsecond=0)
+    )
+    return LabelSummary(today=today, total=total)

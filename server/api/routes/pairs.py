@@ -1,0 +1,54 @@
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response, status
+
+from server.api.deps import CurrentLabeler, SessionDep, SettingsDep
+from server.api.media_urls import media_url
+from server.repositories import trajectories as trajectories_repo
+from server.schemas.pairs import PairPublic, PairSide
+from server.services.labeling import next_pair, release_pair
+
+router = APIRouter(prefix="/api/v1/pairs", tags=["pairs"])
+
+
+@router.get(
+    "/next",
+    response_model=PairPublic,
+    responses={204: {"description": "nothing left for this labeler"}},
+)
+def get_next_pair(
+    session: SessionDep,
+    settings: SettingsDep,
+    labeler: CurrentLabeler,
+    exclude: Annotated[list[int], Query(max_length=4, description="pairs already on screen (prefetch)")] = [],  # noqa: B006
+):
+    """Lease the next pair. Left/right order is random per lease and stored with the lease."""
+    leased = next_pair(session, labeler.id, settings.lease_seconds, exclude)
+    if leased is None:
+        return Response(status_code=status.HTTP_204_NO_CONTENT)
+    trajectories = trajectories_repo.by_ids(session, [leased.left_trajectory_id, leased.right_trajectory_id])
+
+    def side(trajectory_id: int) -> PairSide:
+        trajectory = trajectories[trajectory_id]
+        return PairSide(
+            trajectory_id=trajectory_id,
+            video_url=media_url(trajectory.video_path, settings),
+            poster_url=media_url(trajectory.poster_path, settings),
+        )
+
+    return PairPublic(
+        pair_id=leased.pair.id,
+        task=leased.pair.task,
+        left=side(leased.left_trajectory_id),
+        right=side(leased.right_trajectory_id),
+        lease_expires_at=leased.expires_at,
+    )
+
+
+@router.delete("/{pair_id}/lease", status_code=status.HTTP_204_NO_CONTENT)
+def give_back(pair_id: int, session: SessionDep, labeler: CurrentLabeler):
+    """Hand a held pair back to the queue (skip, or leaving the page)."""
+    release_pair(session, labeler.id, pair_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)

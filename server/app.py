@@ -1,0 +1,73 @@
+"""create_app(): the API, the labeling pages and the media files of one process."""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from server.api.routes import (
+    auth,
+    batches,
+    exports,
+    health,
+    labels,
+    media,
+    pages,
+    pairs,
+    trajectories,
+    users,
+)
+from server.artifacts import ArtifactStore, UnsafePathError
+from server.config import Settings, get_settings
+from server.db.session import Database
+from server.services.errors import ServiceError
+
+FRONTEND_DIR = Path(__file__).resolve().parent.parent / "frontend"
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        yield
+        app.state.db.dispose()
+
+    app = FastAPI(
+        title="DexPrefs",
+        summary="Human preferences for human-like dexterous robot hands",
+        version="0.1.0",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.db = Database(settings)
+    app.state.store = ArtifactStore(settings.artifacts_dir)
+    settings.artifacts_dir.mkdir(parents=True, exist_ok=True)
+
+    @app.exception_handler(ServiceError)
+    async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
+        return JSONResponse({"detail": exc.message}, status_code=exc.status_code)
+
+    @app.exception_handler(UnsafePathError)
+    async def _unsafe_path(_request: Request, exc: UnsafePathError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    for router in (
+        auth.router,
+        users.router,
+        trajectories.router,
+        batches.router,
+        pairs.router,
+        labels.router,
+        exports.router,
+        media.router,
+        health.router,
+        pages.router,
+    ):
+        app.include_router(router)
+    app.mount("/static", StaticFiles(directory=FRONTEND_DIR / "static"), name="static")
+    return app

@@ -1,0 +1,99 @@
+"""Settings shared by the API process, the workers and the CLI.
+
+Every value can be set in the environment with the prefix ``DEXPREFS_`` (``DEXPREFS_DATABASE_URL``)
+or in a ``.env`` file in the working directory.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+PLACEHOLDER_SECRET = "change-me"
+VAR_DIR = Path("var")
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="DEXPREFS_", env_file=".env", extra="ignore")
+
+    environment: Literal["development", "test", "production"] = "development"
+    """`production` refuses the placeholder secret key."""
+
+    database_url: str = f"sqlite:///{VAR_DIR / 'dexprefs.db'}"
+    """SQLAlchemy URL: a SQLite file by default, ``postgresql+psycopg://...`` in production."""
+
+    broker_url: str = f"sqla+sqlite:///{VAR_DIR / 'broker.db'}"
+    """Celery broker. kombu's SQLAlchemy transport on a SQLite file needs no server (it polls once a
+    second and never redelivers a message whose worker was killed: durability comes from job rows);
+    a ``redis://`` URL in production."""
+
+    result_backend: str = f"db+sqlite:///{VAR_DIR / 'results.db'}"
+    """Celery result backend (only used for ad-hoc results; progress lives in job rows)."""
+
+    artifacts_dir: Path = VAR_DIR / "artifacts"
+    """Trajectories (.npz), videos, checkpoints and reward models."""
+
+    secret_key: str = PLACEHOLDER_SECRET
+    """Signs access tokens, session cookies and media URLs."""
+
+    access_token_minutes: int = Field(default=12 * 60, ge=1)
+    """Lifetime of a bearer token or a page session."""
+
+    lease_seconds: int = Field(default=10 * 60, ge=5)
+    """How long a labeler holds a pair before it goes back to the queue."""
+
+    labels_per_pair: int = Field(default=1, ge=1, le=50)
+    """Labels wanted per pair when a batch does not say."""
+
+    require_full_view: bool = True
+    """The labeling page enables the answer buttons only after both clips played through once."""
+
+    media_url_seconds: int = Field(default=2 * 60 * 60, ge=60)
+    """Lifetime of a signed media URL."""
+
+    max_upload_mb: int = Field(default=512, ge=1)
+    """Largest trajectory upload (arrays plus video) accepted."""
+
+    sqlite_synchronous: Literal["OFF", "NORMAL", "FULL"] = "NORMAL"
+    """SQLite fsync policy in WAL mode. NORMAL never loses a commit when a process dies (what the
+    kill test checks); FULL also survives a power cut at the cost of one fsync per commit."""
+
+    @model_validator(mode="after")
+    def _refuse_placeholder_secret(self) -> Settings:
+        if self.secret_key != PLACEHOLDER_SECRET:
+            return self
+        if self.environment == "production":
+            raise ValueError(
+                "DEXPREFS_SECRET_KEY is the placeholder; set a long random value in production "
+                "(python -c 'import secrets; print(secrets.token_urlsafe(48))')"
+            )
+        self.secret_key = _development_secret(self.artifacts_dir.parent)
+        return self
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.database_url.startswith("sqlite")
+
+
+def _development_secret(folder: Path) -> str:
+    """A random key kept in ``var/secret_key``, shared by the API and the workers of one checkout,
+    so that development never signs with a guessable placeholder."""
+    path = folder / "secret_key"
+    if not path.exists():
+        folder.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(FileExistsError), open(path, "x") as fh:
+            fh.write(secrets.token_urlsafe(48))
+            os.chmod(path, 0o600)
+    return path.read_text().strip()
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

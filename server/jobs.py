@@ -1,0 +1,41 @@
+"""Enqueue Celery tasks by name, only after the transaction that asked for them commits.
+
+The API process never imports the worker: it sends a task name and ids. A rolled-back request
+sends nothing.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+from celery import Celery
+from sqlalchemy import event
+from sqlalchemy.orm import Session
+
+from server.config import Settings
+
+QUEUE_OF = {"sim": "sim", "ppo": "train", "rm": "train", "iteration": "sim", "system": "sim"}
+"""Task-name prefix -> queue: simulation and rendering on ``sim``, training on ``train``."""
+
+
+@lru_cache
+def celery_client(broker_url: str, result_backend: str) -> Celery:
+    return Celery("dexprefs-api", broker=broker_url, backend=result_backend)
+
+
+def queue_for(task_name: str) -> str:
+    return QUEUE_OF.get(task_name.split(".", 1)[0], "sim")
+
+
+def send_now(settings: Settings, task_name: str, *args: Any) -> None:
+    celery_client(settings.broker_url, settings.result_backend).send_task(
+        task_name, args=list(args), queue=queue_for(task_name), routing_key=queue_for(task_name)
+    )
+
+
+def enqueue_after_commit(session: Session, settings: Settings, task_name: str, *args: Any) -> None:
+    def _send(_session: Session) -> None:
+        send_now(settings, task_name, *args)
+
+    event.listen(session, "after_commit", _send, once=True)

@@ -1,0 +1,44 @@
+from __future__ import annotations
+
+from sqlalchemy import insert
+from sqlalchemy.orm import Session
+
+from server.db.base import utcnow
+from server.db.models import Batch, BatchPurpose, Pair
+
+
+def add_with_pairs(
+    session: Session,
+    purpose: BatchPurpose,
+    labels_per_pair: int,
+    pairs: list[tuple[str, int, int, int | None]],
+    created_by_id: int | None,
+    iteration_id: int | None,
+) -> Batch:
+    """A batch and its pairs ``(task, trajectory_a_id, trajectory_b_id, gold_preferred_id)`` in one go."""
+    batch = Batch(
+        purpose=purpose,
+        size=len(pairs),
+        labels_per_pair=labels_per_pair,
+        created_by_id=created_by_id,
+        iteration_id=iteration_id,
+    )
+    session.add(batch)
+    session.flush()
+    now = utcnow()
+    rows = [
+        {
+            "batch_id": batch.id,
+            "task": task,
+            "trajectory_a_id": a,
+            "trajectory_b_id": b,
+            "labels_wanted": labels_per_pair,
+            "labels_missing": labels_per_pair,
+            "gold_preferred_id": gold,
+            "created_at": now,
+        }
+        for task, a, b, gold in pairs
+    ]
+    for start in range(0, len(rows), 5000):
+        session.execute(insert(Pair), rows[start : start + 5000])
+    return batch

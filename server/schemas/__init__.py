@@ -1,0 +1,1 @@
+"""Request and response models: the REST contract as the OpenAPI document shows it."""

@@ -1,0 +1,65 @@
+"""Password hashing, access tokens and signed media URLs."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+
+import jwt
+from argon2 import PasswordHasher
+from argon2.exceptions import InvalidHashError, VerificationError
+
+_hasher = PasswordHasher()
+TOKEN_ALGORITHM = "HS256"
+
+
+def hash_password(password: str) -> str:
+    return _hasher.hash(password)
+
+
+def verify_password(password_hash: str, password: str) -> bool:
+    try:
+        return _hasher.verify(password_hash, password)
+    except (VerificationError, InvalidHashError):
+        return False
+
+
+@dataclass(frozen=True)
+class TokenClaims:
+    user_id: int
+    expires_at: datetime
+
+
+def create_access_token(user_id: int, secret: str, minutes: int) -> tuple[str, datetime]:
+    expires_at = datetime.now(UTC) + timedelta(minutes=minutes)
+    token = jwt.encode({"sub": str(user_id), "exp": expires_at}, secret, algorithm=TOKEN_ALGORITHM)
+    return token, expires_at
+
+
+def decode_access_token(token: str, secret: str) -> TokenClaims | None:
+    """The claims of a valid, unexpired token; None for anything else."""
+    try:
+        payload = jwt.decode(token, secret, algorithms=[TOKEN_ALGORITHM], options={"require": ["exp", "sub"]})
+        return TokenClaims(int(payload["sub"]), datetime.fromtimestamp(payload["exp"], UTC))
+    except (jwt.PyJWTError, ValueError, KeyError):
+        return None
+
+
+def _media_signature(path: str, expires: int, secret: str) -> str:
+    message = f"{path}\n{expires}".encode()
+    return hmac.new(secret.encode(), message, hashlib.sha256).hexdigest()[:32]
+
+
+def sign_media_path(path: str, secret: str, seconds: int) -> str:
+    """A ``/media/...`` URL that works without cookies (a <video> tag, a teacher) until it expires."""
+    expires = int(time.time()) + seconds
+    return f"/media/{path}?expires={expires}&sig={_media_signature(path, expires, secret)}"
+
+
+def verify_media_signature(path: str, expires: int, signature: str, secret: str) -> bool:
+    if expires < time.time():
+        return False
+    return hmac.compare_digest(_media_signature(path, expires, secret), signature)

@@ -1,0 +1,1 @@
+"""The rules of the service, callable without HTTP."""

@@ -1,0 +1,413 @@
+"""The preference dataset as one streamed zip (SPEC 4.6).
+
+The zip is produced while it is sent: rows are read from the database in chunks, written as
+Parquet row groups into the zip entry, and the compressed bytes are handed to the response as
+they appear, so memory stays flat however many labels there are.
+
+Contents: ``labels.parquet`` (one row per label), ``pairs.parquet``, ``trajectories.parquet``,
+``policies.parquet``, ``arrays/<trajectory_id>.npz``, ``configs.json``, ``metadata.json`` and a
+dataset card ``README.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import zipfile
+from collections.abc import Callable, Iterator, Sequence
+from datetime import UTC, datetime
+from functools import lru_cache
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+from sqlalchemy import Select, func, select
+from sqlalchemy.orm import Session
+
+from server.artifacts import ArtifactStore, UnsafePathError
+from server.db.models import Batch, Iteration, Label, Pair, Policy, Trajectory, User
+
+CHUNK_ROWS = 20_000
+
+LABEL_SCHEMA = pa.schema(
+    [
+        ("label_id", pa.int64()),
+        ("pair_id", pa.int64()),
+        ("batch_id", pa.int64()),
+        ("task", pa.string()),
+        ("labeler_id", pa.int64()),
+        ("labeler", pa.string()),
+        ("choice", pa.string()),
+        ("left_trajectory_id", pa.int64()),
+        ("right_trajectory_id", pa.int64()),
+        ("preferred_trajectory_id", pa.int64()),
+        ("watch_ms", pa.int64()),
+        ("tags", pa.list_(pa.string())),
+        ("created_at", pa.timestamp("us", tz="UTC")),
+    ]
+)
+PAIR_SCHEMA = pa.schema(
+    [
+        ("pair_id", pa.int64()),
+        ("batch_id", pa.int64()),
+        ("purpose", pa.string()),
+        ("task", pa.string()),
+        ("trajectory_a_id", pa.int64()),
+        ("trajectory_b_id", pa.int64()),
+        ("labels_wanted", pa.int64()),
+        ("labels_count", pa.int64()),
+        ("gold_preferred_id", pa.int64()),
+        ("repeat_of_id", pa.int64()),
+    ]
+)
+TRAJECTORY_SCHEMA = pa.schema(
+    [
+        ("trajectory_id", pa.int64()),
+        ("task", pa.string()),
+        ("policy_id", pa.int64()),
+        ("checkpoint_id", pa.int64()),
+        ("seed", pa.int64()),
+        ("length", pa.int64()),
+        ("n_hands", pa.int64()),
+        ("success", pa.bool_()),
+        ("episode_return", pa.float64()),
+        ("arrays_file", pa.string()),
+    ]
+)
+POLICY_SCHEMA = pa.schema(
+    [
+        ("policy_id", pa.int64()),
+        ("iteration_id", pa.int64()),
+        ("task", pa.string()),
+        ("seed", pa.int64()),
+        ("kind", pa.string()),
+        ("name", pa.string()),
+        ("parent_id", pa.int64()),
+    ]
+)
+
+
+@lru_cache
+def code_version() -> str:
+    try:
+        package = version("dexprefs")
+    except PackageNotFoundError:
+        package = "unknown"
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{package}+{commit}" if commit else package
+
+
+class _Sink:
+    """A write-only stream that collects what zipfile writes until the generator takes it."""
+
+    def __init__(self) -> None:
+        self._chunks: list[bytes] = []
+
+    def write(self, data: bytes) -> int:
+        self._chunks.append(bytes(data))
+        return len(data)
+
+    def flush(self) -> None:
+        pass
+
+    def take(self) -> bytes:
+        data = b"".join(self._chunks)
+        self._chunks.clear()
+        return data
+
+
+class _Counted:
+    """A zip entry with the ``tell`` that Parquet's writer asks for."""
+
+    def __init__(self, raw: Any) -> None:
+        self._raw = raw
+        self._position = 0
+        self.closed = False
+
+    def write(self, data: bytes) -> int:
+        self._raw.write(data)
+        self._position += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._position
+
+    def flush(self) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def stream_preferences(
+    open_session: Callable[[], Session], store: ArtifactStore, batch_id: int | None
+) -> Iterator[bytes]:
+    sink = _Sink()
+    with (
+        open_session() as session,
+        zipfile.ZipFile(sink, mode="w", compression=zipfile.ZIP_DEFLATED) as archive,
+    ):
+        pair_filter = [Pair.batch_id == batch_id] if batch_id is not None else []
+        counts: dict[str, int] = {}
+
+        label_query = (
+            select(
+                Label.id,
+                Label.pair_id,
+                Pair.batch_id,
+                Pair.task,
+                Label.labeler_id,
+                User.username,
+                Label.choice,
+                Label.left_trajectory_id,
+                Pair.trajectory_a_id,
+                Pair.trajectory_b_id,
+                Label.preferred_trajectory_id,
+                Label.watch_ms,
+                Label.tags,
+                Label.created_at,
+            )
+            .join(Pair, Pair.id == Label.pair_id)
+            .join(User, User.id == Label.labeler_id)
+            .where(*pair_filter)
+            .order_by(Label.id)
+        )
+
+        def label_row(row: Sequence[Any]) -> dict[str, Any]:
+            (lid, pid, bid, task, uid, uname, choice, left, a, b, preferred, watch, tags, created) = row
+            return {
+                "label_id": lid,
+                "pair_id": pid,
+                "batch_id": bid,
+                "task": task,
+                "labeler_id": uid,
+                "labeler": uname,
+                "choice": str(choice),
+                "left_trajectory_id": left,
+                "right_trajectory_id": b if left == a else a,
+                "preferred_trajectory_id": preferred,
+                "watch_ms": watch,
+                "tags": list(tags or []),
+                "created_at": created,
+            }
+
+        yield from _write_table(
+            archive, sink, "labels.parquet", LABEL_SCHEMA, session, label_query, label_row, counts
+        )
+
+        pair_query = (
+            select(
+                Pair.id,
+                Pair.batch_id,
+                Batch.purpose,
+                Pair.task,
+                Pair.trajectory_a_id,
+                Pair.trajectory_b_id,
+                Pair.labels_wanted,
+                Pair.labels_wanted - Pair.labels_missing,
+                Pair.gold_preferred_id,
+                Pair.repeat_of_id,
+            )
+            .join(Batch, Batch.id == Pair.batch_id)
+            .where(*pair_filter)
+            .order_by(Pair.id)
+        )
+        yield from _write_table(
+            archive,
+            sink,
+            "pairs.parquet",
+            PAIR_SCHEMA,
+            session,
+            pair_query,
+            lambda r: dict(zip(PAIR_SCHEMA.names, [*r[:2], str(r[2]), *r[3:]], strict=True)),
+            counts,
+        )
+
+        in_pairs = (
+            select(Pair.trajectory_a_id)
+            .where(*pair_filter)
+            .union(select(Pair.trajectory_b_id).where(*pair_filter))
+        )
+        trajectory_query = (
+            select(
+                Trajectory.id,
+                Trajectory.task,
+                Trajectory.policy_id,
+                Trajectory.checkpoint_id,
+                Trajectory.seed,
+                Trajectory.length,
+                Trajectory.n_hands,
+                Trajectory.success,
+                Trajectory.episode_return,
+                Trajectory.npz_path,
+            )
+            .where(Trajectory.id.in_(in_pairs))
+            .order_by(Trajectory.id)
+        )
+        arrays: list[tuple[int, str]] = []
+
+        def trajectory_row(row: Sequence[Any]) -> dict[str, Any]:
+            arrays.append((row[0], row[9]))
+            return dict(zip(TRAJECTORY_SCHEMA.names, [*row[:9], f"arrays/{row[0]}.npz"], strict=True))
+
+        yield from _write_table(
+            archive,
+            sink,
+            "trajectories.parquet",
+            TRAJECTORY_SCHEMA,
+            session,
+            trajectory_query,
+            trajectory_row,
+            counts,
+        )
+
+        policy_ids = select(Trajectory.policy_id).where(Trajectory.id.in_(in_pairs))
+        policy_query = (
+            select(
+                Policy.id,
+                Policy.iteration_id,
+                Policy.task,
+                Policy.seed,
+                Policy.kind,
+                Policy.name,
+                Policy.parent_id,
+            )
+            .where(Policy.id.in_(policy_ids))
+            .order_by(Policy.id)
+        )
+        yield from _write_table(
+            archive,
+            sink,
+            "policies.parquet",
+            POLICY_SCHEMA,
+            session,
+            policy_query,
+            lambda r: dict(zip(POLICY_SCHEMA.names, [*r[:4], str(r[4]), *r[5:]], strict=True)),
+            counts,
+        )
+
+        missing_arrays = 0
+        for trajectory_id, relative in arrays:
+            try:
+                source = store.path(relative)
+            except UnsafePathError:
+                source = None
+            if source is None or not source.is_file():
+                missing_arrays += 1
+                continue
+            with (
+                open(source, "rb") as src,
+                archive.open(f"arrays/{trajectory_id}.npz", "w", force_zip64=True) as dst,
+            ):
+                while block := src.read(1 << 20):
+                    dst.write(block)
+                    yield sink.take()
+
+        configs = {
+            "iterations": [
+                {"id": it.id, "index": it.index, "parent_id": it.parent_id, "config": it.config}
+                for it in session.scalars(select(Iteration).order_by(Iteration.id))
+            ],
+            "policies": [
+                {"id": p.id, "config": p.config}
+                for p in session.scalars(select(Policy).where(Policy.id.in_(policy_ids)).order_by(Policy.id))
+            ],
+        }
+        archive.writestr("configs.json", json.dumps(configs, indent=2, default=str))
+        metadata = {
+            "format": "dexprefs-preferences/1",
+            "created_at": datetime.now(UTC).isoformat(),
+            "code_version": code_version(),
+            "batch_id": batch_id,
+            "counts": counts | {"arrays": len(arrays) - missing_arrays, "arrays_missing": missing_arrays},
+            "labelers": session.scalar(select(func.count(func.distinct(Label.labeler_id)))),
+            "tables": {
+                "labels.parquet": LABEL_SCHEMA.names,
+                "pairs.parquet": PAIR_SCHEMA.names,
+                "trajectories.parquet": TRAJECTORY_SCHEMA.names,
+                "policies.parquet": POLICY_SCHEMA.names,
+            },
+        }
+        archive.writestr("metadata.json", json.dumps(metadata, indent=2, default=str))
+        archive.writestr("README.md", dataset_card(metadata))
+        yield sink.take()
+    yield sink.take()
+
+
+def _write_table(
+    archive: zipfile.ZipFile,
+    sink: _Sink,
+    name: str,
+    schema: pa.Schema,
+    session: Session,
+    query: Select[Any],
+    to_row: Callable[[Sequence[Any]], dict[str, Any]],
+    counts: dict[str, int],
+) -> Iterator[bytes]:
+    rows = 0
+    with archive.open(name, "w", force_zip64=True) as raw:
+        entry = _Counted(raw)
+        with pq.ParquetWriter(entry, schema) as writer:
+            result = session.execute(query.execution_options(yield_per=CHUNK_ROWS))
+            for chunk in result.partitions():
+                records = [to_row(row) for row in chunk]
+                writer.write_batch(pa.RecordBatch.from_pylist(records, schema=schema))
+                rows += len(records)
+                yield sink.take()
+    counts[name.removesuffix(".parquet")] = rows
+    yield sink.take()
+
+
+def dataset_card(metadata: dict[str, Any]) -> str:
+    counts = metadata["counts"]
+    return f"""# DexPrefs preference dataset
+
+Human (or synthetic-teacher) preferences between pairs of dexterous-hand trajectories of the same
+task: "which hand moves more like a person?", answered Left, Right or Not Sure. Collected with
+DexPrefs {metadata["code_version"]} on {metadata["created_at"]}{
+        f" for batch {metadata['batch_id']}" if metadata["batch_id"] is not None else ""
+    }.
+
+| file | rows | what |
+|---|---|---|
+| `labels.parquet` | {
+        counts.get("labels", 0)
+    } | one row per answer: labeler, choice, which trajectory was shown on the left, the preferred trajectory (null for not_sure), watch time, tags |
+| `pairs.parquet` | {
+        counts.get("pairs", 0)
+    } | the pairs shown, with batch purpose (train / eval / gold), labels wanted and received |
+| `trajectories.parquet` | {
+        counts.get("trajectories", 0)
+    } | task, policy, checkpoint, length, success, return; `arrays_file` names its arrays |
+| `policies.parquet` | {counts.get("policies", 0)} | task, seed, kind (original, rm_finetuned, ...), parent |
+| `arrays/<id>.npz` | {
+        counts.get("arrays", 0)
+    } | `joint_pos` [H, n_hands, 24] scaled to [-1, 1], `actions` [H, n_hands, 20], and where recorded `qpos`, `qvel`, `reward`, `success` |
+| `configs.json` | | iteration and policy configs |
+| `metadata.json` | | counts, column names, code version |
+
+`choice` is relative to the side shown: `left` means `left_trajectory_id` was preferred. Use
+`preferred_trajectory_id` to avoid that step; it is null for `not_sure`.
+
+Load:
+
+```python
+import pandas as pd
+labels = pd.read_parquet("labels.parquet")
+import datasets
+ds = datasets.load_dataset("parquet", data_files={{"labels": "labels.parquet"}})
+import numpy as np
+arrays = np.load("arrays/1.npz")
+```
+"""

@@ -1,0 +1,184 @@
+"""The labeling rules (SPEC 4.4): who gets which pair next, and what a submitted label does."""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from server.db.base import utcnow
+from server.db.models import Choice, Label, Lease, Pair
+from server.db.session import begin_write
+from server.repositories import labels as labels_repo
+from server.repositories import leases as leases_repo
+from server.schemas.labels import LabelCreate
+from server.services.errors import Conflict, NotFound, ServiceError
+
+CANDIDATES_PER_TRY = 16
+ACQUIRE_ROUNDS = 4
+
+
+@dataclass(frozen=True)
+class LeasedPair:
+    pair: Pair
+    left_trajectory_id: int
+    right_trajectory_id: int
+    expires_at: datetime
+
+
+def _leased(pair: Pair, lease: Lease) -> LeasedPair:
+    right = pair.trajectory_b_id if lease.left_trajectory_id == pair.trajectory_a_id else pair.trajectory_a_id
+    return LeasedPair(pair, lease.left_trajectory_id, right, lease.expires_at)
+
+
+def next_pair(
+    session: Session,
+    labeler_id: int,
+    lease_seconds: int,
+    exclude: Sequence[int] = (),
+    rng: random.Random | None = None,
+) -> LeasedPair | None:
+    """Lease the next pair for a labeler, or None when nothing is left for them.
+
+    A labeler who already holds a pair gets the same pair again (a reload must not skip it), with
+    the lease renewed, unless that pair is in ``exclude``: the labeling page prefetches the next
+    pair while the current one, which it names in ``exclude``, is still on screen. Otherwise the pairs with the most labels missing come first; among equals
+    the order is shuffled so that concurrent labelers rarely race for the same row.
+    """
+    rng = rng or random.SystemRandom()
+    begin_write(session)
+    now = utcnow()
+    expires_at = now + timedelta(seconds=lease_seconds)
+
+    held = leases_repo.held_by(session, labeler_id, now, exclude)
+    if held is not None:
+        leases_repo.extend(held, expires_at)
+        pair = session.get(Pair, held.pair_id)
+        assert pair is not None
+        session.commit()
+        return _leased(pair, held)
+
+    for _ in range(ACQUIRE_ROUNDS):
+        candidates = leases_repo.candidate_pairs(session, labeler_id, now, CANDIDATES_PER_TRY, exclude)
+        if not candidates:
+            session.commit()
+            return None
+        rng.shuffle(candidates)
+        candidates.sort(key=lambda c: -c[1])  # stable: shuffled within the same number missing
+        for pair_id, _missing in candidates:
+            pair = session.get(Pair, pair_id)
+            assert pair is not None
+            left = pair.trajectory_a_id if rng.random() < 0.5 else pair.trajectory_b_id
+            if leases_repo.try_acquire(session, pair_id, labeler_id, left, now, expires_at):
+                session.commit()
+                return LeasedPair(
+                    pair,
+                    left,
+                    pair.trajectory_b_id if left == pair.trajectory_a_id else pair.trajectory_a_id,
+                    expires_at,
+                )
+    session.commit()
+    return None
+
+
+def release_pair(session: Session, labeler_id: int, pair_id: int) -> bool:
+    """Give a held pair back to the queue at once (the labeler skipped it or left the page)."""
+    begin_write(session)
+    lease = leases_repo.for_pair(session, pair_id, lock=True)
+    if lease is None or lease.labeler_id != labeler_id:
+        session.commit()
+        return False
+    leases_repo.release(session, lease)
+    session.commit()
+    return True
+
+
+def submit_label(session: Session, labeler_id: int, body: LabelCreate) -> tuple[Label, bool]:
+    """Store a label; returns ``(label, created)``. Idempotent on ``(labeler, client_token)``.
+
+    Raises Conflict when the labeler has no lease on the pair, someone else holds it, or the lease
+    expired; the label is in the database once this returns with ``created``.
+    """
+    begin_write(session)
+    existing = labels_repo.by_client_token(session, labeler_id, body.client_token)
+    if existing is not None:
+        session.commit()
+        return _same_submission(existing, body), False
+
+    try:
+        label = _store(session, labeler_id, body)
+        session.commit()
+    except ServiceError:
+        session.rollback()
+        raise
+    except IntegrityError:
+        # A concurrent submission of the same click won the race on PostgreSQL: return its row.
+        session.rollback()
+        existing = labels_repo.by_client_token(session, labeler_id, body.client_token)
+        if existing is not None:
+            session.commit()
+            return _same_submission(existing, body), False
+        raise Conflict(f"you already labelled pair {body.pair_id}") from None
+    return label, True
+
+
+def _same_submission(existing: Label, body: LabelCreate) -> Label:
+    if existing.pair_id != body.pair_id:
+        raise Conflict(
+            f"client_token {body.client_token!r} was already used for pair {existing.pair_id}; "
+            "use a new token for each answer"
+        )
+    return existing
+
+
+def _store(session: Session, labeler_id: int, body: LabelCreate) -> Label:
+    now = utcnow()
+    pair = session.get(Pair, body.pair_id)
+    if pair is None:
+        raise NotFound(f"pair {body.pair_id} does not exist")
+    lease = leases_repo.for_pair(session, body.pair_id, lock=True)
+    if lease is None or lease.labeler_id != labeler_id:
+        if labels_repo.by_pair_and_labeler(session, body.pair_id, labeler_id) is not None:
+            raise Conflict(f"you already labelled pair {body.pair_id}")
+        if lease is None:
+            raise Conflict(
+                f"you hold no lease on pair {body.pair_id}; get a pair from GET /api/v1/pairs/next"
+            )
+        raise Conflict(f"pair {body.pair_id} is leased to another labeler")
+    if lease.expires_at <= now:
+        raise Conflict(
+            f"your lease on pair {body.pair_id} expired at {lease.expires_at.isoformat()}; "
+            "get a new pair from GET /api/v1/pairs/next"
+        )
+
+    if body.choice == Choice.not_sure:
+        preferred = None
+    elif body.choice == Choice.left:
+        preferred = lease.left_trajectory_id
+    else:
+        preferred = (
+            pair.trajectory_b_id if lease.left_trajectory_id == pair.trajectory_a_id else pair.trajectory_a_id
+        )
+
+    label = labels_repo.add(
+        session,
+        Label(
+            pair_id=pair.id,
+            labeler_id=labeler_id,
+            choice=body.choice,
+            left_trajectory_id=lease.left_trajectory_id,
+            preferred_trajectory_id=preferred,
+            watch_ms=body.watch_ms,
+            tags=list(body.tags),
+            client_token=body.client_token,
+            created_at=now,
+        ),
+    )
+    if not labels_repo.count_one_more(session, pair.id):
+        raise Conflict(f"pair {pair.id} already has all {pair.labels_wanted} labels it wants")
+    leases_repo.release(session, lease)
+    return label

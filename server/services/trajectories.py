@@ -1,0 +1,172 @@
+"""Trajectory uploads and who may see a trajectory."""
+
+from __future__ import annotations
+
+import io
+import re
+import uuid
+import zipfile
+from dataclasses import dataclass
+
+import numpy as np
+from sqlalchemy import and_, exists, or_, select
+from sqlalchemy.orm import Session
+
+from server.artifacts import ArtifactStore
+from server.db.base import utcnow
+from server.db.models import Lease, Pair, Role, Trajectory, User, VideoStatus
+from server.db.session import begin_write
+from server.repositories import trajectories as trajectories_repo
+from server.services.errors import Invalid
+
+TASK_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
+JOINTS_PER_HAND = 24
+FINGER_ACTIONS_PER_HAND = 20
+
+
+@dataclass(frozen=True)
+class ValidatedArrays:
+    length: int
+    n_hands: int
+    success: bool | None
+    episode_return: float | None
+
+
+def validate_arrays(data: bytes) -> ValidatedArrays:
+    """Check an uploaded ``.npz`` against the contract; raise Invalid naming the first problem."""
+    try:
+        archive = np.load(io.BytesIO(data), allow_pickle=False)
+        arrays = {name: archive[name] for name in archive.files}
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise Invalid(f"arrays: not a readable .npz file ({exc.__class__.__name__})") from None
+
+    for name in ("joint_pos", "actions"):
+        if name not in arrays:
+            raise Invalid(f"arrays: missing {name!r} (found: {sorted(arrays) or 'nothing'})")
+    joint_pos, actions = arrays["joint_pos"], arrays["actions"]
+    _expect_float(joint_pos, "joint_pos")
+    _expect_float(actions, "actions")
+    if joint_pos.ndim != 3 or joint_pos.shape[2] != JOINTS_PER_HAND or joint_pos.shape[1] not in (1, 2):
+        raise Invalid(
+            f"arrays: joint_pos must have shape [H, n_hands (1 or 2), 24], got {list(joint_pos.shape)}"
+        )
+    length, n_hands = joint_pos.shape[0], joint_pos.shape[1]
+    if length < 1:
+        raise Invalid("arrays: joint_pos has no steps (H = 0)")
+    if actions.shape != (length, n_hands, FINGER_ACTIONS_PER_HAND):
+        raise Invalid(
+            f"arrays: actions must have shape [H, n_hands, 20] = {[length, n_hands, 20]} to match joint_pos, "
+            f"got {list(actions.shape)}"
+        )
+    for name in ("qpos", "qvel"):
+        if name in arrays:
+            _expect_float(arrays[name], name)
+            if arrays[name].ndim != 2 or arrays[name].shape[0] != length:
+                raise Invalid(
+                    f"arrays: {name} must have shape [H={length}, n], got {list(arrays[name].shape)}"
+                )
+    episode_return = None
+    if "reward" in arrays:
+        reward = arrays["reward"]
+        _expect_float(reward, "reward")
+        if reward.shape != (length,):
+            raise Invalid(f"arrays: reward must have shape [H] = [{length}], got {list(reward.shape)}")
+        episode_return = float(reward.sum())
+    success = None
+    if "success" in arrays:
+        flags = arrays["success"]
+        if flags.shape not in ((length,), ()):
+            raise Invalid(
+                f"arrays: success must have shape [H] = [{length}] or be a scalar, got {list(flags.shape)}"
+            )
+        if flags.dtype.kind not in "biuf":
+            raise Invalid(f"arrays: success must be boolean or 0/1, got dtype {flags.dtype}")
+        success = bool(np.any(flags))
+    return ValidatedArrays(int(length), int(n_hands), success, episode_return)
+
+
+def _expect_float(array: np.ndarray, name: str) -> None:
+    if array.dtype.kind not in "fiu":
+        raise Invalid(f"arrays: {name} must be numeric, got dtype {array.dtype}")
+    if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+        raise Invalid(f"arrays: {name} contains NaN or infinite values")
+
+
+def video_suffix(data: bytes) -> str:
+    """``.mp4`` or ``.webm`` from the file's own header (the client's content type is not trusted)."""
+    if len(data) >= 12 and data[4:8] == b"ftyp":
+        return ".mp4"
+    if data[:4] == b"\x1a\x45\xdf\xa3" and b"webm" in data[:64]:
+        return ".webm"
+    raise Invalid("video: not an MP4 or WebM file")
+
+
+def create_uploaded(
+    session: Session,
+    store: ArtifactStore,
+    task: str,
+    policy_name: str | None,
+    arrays: bytes,
+    video: bytes | None,
+) -> Trajectory:
+    """Validate, then store files and row together; on any failure nothing is left behind."""
+    if not TASK_PATTERN.match(task):
+        raise Invalid("task: must start with a letter and use only letters, digits, '_' or '-' (at most 64)")
+    if policy_name is not None and not (1 <= len(policy_name) <= 128):
+        raise Invalid("policy: must be 1 to 128 characters")
+    checked = validate_arrays(arrays)
+    suffix = video_suffix(video) if video is not None else None
+
+    staging = f"uploads/{uuid.uuid4().hex}"
+    store.write_bytes(f"{staging}/arrays.npz", arrays)
+    if video is not None:
+        store.write_bytes(f"{staging}/video{suffix}", video)
+    folder = None
+    try:
+        begin_write(session)
+        policy = trajectories_repo.external_policy(session, policy_name, task) if policy_name else None
+        trajectory = trajectories_repo.add(
+            session,
+            Trajectory(
+                task=task,
+                policy_id=policy.id if policy else None,
+                length=checked.length,
+                n_hands=checked.n_hands,
+                success=checked.success,
+                episode_return=checked.episode_return,
+                npz_path="",
+                video_status=VideoStatus.ready if video is not None else VideoStatus.none,
+                created_at=utcnow(),
+            ),
+        )
+        folder = f"trajectories/{trajectory.id}"
+        store.move_in(store.path(f"{staging}/arrays.npz"), f"{folder}/arrays.npz")
+        trajectory.npz_path = f"{folder}/arrays.npz"
+        if video is not None:
+            store.move_in(store.path(f"{staging}/video{suffix}"), f"{folder}/video{suffix}")
+            trajectory.video_path = f"{folder}/video{suffix}"
+        session.commit()
+    except BaseException:
+        session.rollback()
+        if folder is not None:
+            store.delete_tree(folder)
+        raise
+    finally:
+        store.delete_tree(staging)
+    return trajectory
+
+
+def may_view(session: Session, user: User, trajectory_id: int) -> bool:
+    """Admins see every trajectory; a labeler only the two of the pair they hold right now."""
+    if user.role == Role.admin:
+        return True
+    now = utcnow()
+    holds = exists().where(
+        and_(
+            Lease.pair_id == Pair.id,
+            Lease.labeler_id == user.id,
+            Lease.expires_at > now,
+            or_(Pair.trajectory_a_id == trajectory_id, Pair.trajectory_b_id == trajectory_id),
+        )
+    )
+    return bool(session.scalar(select(holds)))

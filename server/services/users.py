@@ -1,0 +1,28 @@
+from __future__ import annotations
+
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from server.db.models import Role, User
+from server.repositories import users as users_repo
+from server.security import hash_password, verify_password
+from server.services.errors import Conflict
+
+
+def create_user(session: Session, username: str, password: str, role: Role) -> User:
+    if users_repo.by_username(session, username) is not None:
+        raise Conflict(f"user {username!r} already exists")
+    try:
+        user = users_repo.add(session, username, hash_password(password), role)
+        session.commit()
+    except IntegrityError:
+        session.rollback()
+        raise Conflict(f"user {username!r} already exists") from None
+    return user
+
+
+def authenticate(session: Session, username: str, password: str) -> User | None:
+    user = users_repo.by_username(session, username)
+    if user is None or not user.active or not verify_password(user.password_hash, password):
+        return None
+    return user

@@ -1,0 +1,273 @@
+"""Shared fixtures. Every test database is built by running the Alembic migrations.
+
+SQLite by default; PostgreSQL when ``DEXPREFS_TEST_DATABASE_URL`` names a server (``make test``
+runs the database tests a second time that way). Isolation: on SQLite each test gets its own copy
+of a migrated file; on PostgreSQL each test session gets its own database, truncated after every
+test.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
+
+ROOT = Path(__file__).resolve().parent.parent
+PG_URL = os.environ.get("DEXPREFS_TEST_DATABASE_URL")
+BROKER_URL = os.environ.get("DEXPREFS_TEST_BROKER_URL", "memory://")
+TEST_SECRET = "test-secret-" + "s" * 40
+TABLES_IN_DELETE_ORDER = (
+    "label",
+    "lease",
+    "pair",
+    "batch",
+    "training_metric",
+    "trajectory",
+    "checkpoint",
+    "reward_model",
+    "job",
+    "policy",
+    "iteration",
+    "user_account",
+)
+# A few bytes with a valid MP4 header: enough for upload validation and range requests.
+FAKE_MP4 = b"\x00\x00\x00\x18ftypisom\x00\x00\x02\x00isomiso2" + bytes(range(256)) * 8
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if "database_url" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.db)
+
+
+@pytest.fixture(scope="session")
+def _migrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    from server.migrate import upgrade
+
+    if PG_URL:
+        admin_url = make_url(PG_URL)
+        name = f"dexprefs_test_{uuid.uuid4().hex[:10]}"
+        admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
+        with admin.connect() as connection:
+            connection.execute(text(f'CREATE DATABASE "{name}"'))
+        url = admin_url.set(database=name).render_as_string(hide_password=False)
+        upgrade(url)
+        yield url
+        with admin.connect() as connection:
+            connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+    else:
+        template = tmp_path_factory.mktemp("db") / "template.sqlite"
+        upgrade(f"sqlite:///{template}")
+        yield str(template)
+
+
+@pytest.fixture
+def database_url(_migrated: str, tmp_path: Path) -> Iterator[str]:
+    if PG_URL:
+        yield _migrated
+        engine = create_engine(_migrated)
+        with engine.begin() as connection:
+            connection.execute(text(f"TRUNCATE {', '.join(TABLES_IN_DELETE_ORDER)} RESTART IDENTITY CASCADE"))
+        engine.dispose()
+    else:
+        path = tmp_path / "dexprefs.sqlite"
+        shutil.copy(_migrated, path)
+        yield f"sqlite:///{path}"
+
+
+@pytest.fixture
+def settings(database_url: str, tmp_path: Path):
+    from server.config import Settings
+
+    return Settings(
+        environment="test",
+        database_url=database_url,
+        broker_url=BROKER_URL,
+        result_backend="cache+memory://",
+        artifacts_dir=tmp_path / "artifacts",
+        secret_key=TEST_SECRET,
+        lease_seconds=600,
+        labels_per_pair=1,
+    )
+
+
+@pytest.fixture
+def app(settings):
+    from server.app import create_app
+
+    application = create_app(settings)
+    yield application
+    application.state.db.dispose()
+
+
+@pytest.fixture
+def db(app):
+    return app.state.db
+
+
+@pytest.fixture
+def client(app):
+    from fastapi.testclient import TestClient
+
+    with TestClient(app) as test_client:
+        yield test_client
+
+
+@dataclass
+class Account:
+    id: int
+    username: str
+    password: str
+    headers: dict[str, str]
+
+
+@pytest.fixture
+def make_user(db, client) -> Callable[..., Account]:
+    from server.db.models import Role
+    from server.services.users import create_user
+
+    def make(role: str = "labeler", username: str | None = None, password: str = "password-123") -> Account:
+        name = username or f"{role}-{uuid.uuid4().hex[:8]}"
+        with db.session() as session:
+            user = create_user(session, name, password, Role(role))
+        response = client.post("/api/v1/auth/token", data={"username": name, "password": password})
+        assert response.status_code == 200, response.text
+        return Account(
+            user.id, name, password, {"Authorization": f"Bearer {response.json()['access_token']}"}
+        )
+
+    return make
+
+
+@pytest.fixture
+def admin(make_user) -> Account:
+    return make_user("admin")
+
+
+def npz_bytes(length: int = 12, n_hands: int = 2, seed: int = 0, **extra: np.ndarray) -> bytes:
+    rng = np.random.default_rng(seed)
+    arrays = {
+        "joint_pos": rng.uniform(-1, 1, (length, n_hands, 24)).astype(np.float32),
+        "actions": rng.uniform(-1, 1, (length, n_hands, 20)).astype(np.float32),
+        "reward": rng.uniform(0, 1, length).astype(np.float32),
+        "success": np.zeros(length, dtype=bool),
+    }
+    arrays.update(extra)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+@pytest.fixture
+def upload(client, admin) -> Callable[..., int]:
+    def do(task: str = "HandOver", length: int = 12, seed: int = 0, video: bytes | None = FAKE_MP4) -> int:
+        files = {"arrays": ("arrays.npz", npz_bytes(length, seed=seed), "application/octet-stream")}
+        if video is not None:
+            files["video"] = ("clip.mp4", video, "video/mp4")
+        response = client.post(
+            "/api/v1/trajectories", headers=admin.headers, data={"task": task}, files=files
+        )
+        assert response.status_code == 201, response.text
+        return response.json()["id"]
+
+    return do
+
+
+@pytest.fixture
+def make_batch(client, admin, upload) -> Callable[..., tuple[int, list[tuple[int, int]]]]:
+    """A batch of ``n_pairs`` pairs over fresh trajectories of one task: ``(batch_id, pairs)``."""
+
+    def do(n_pairs: int = 3, labels_per_pair: int = 1, task: str = "HandOver", purpose: str = "train"):
+        ids = [upload(task=task, seed=i) for i in range(n_pairs + 1)]
+        pairs = [(ids[i], ids[i + 1]) for i in range(n_pairs)]
+        body = {"purpose": purpose, "pairs": pairs, "labels_per_pair": labels_per_pair}
+        response = client.post("/api/v1/batches", headers=admin.headers, json=body)
+        assert response.status_code == 201, response.text
+        return response.json()["id"], pairs
+
+    return do
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@dataclass
+class LiveServer:
+    url: str
+    env: dict[str, str]
+    process: subprocess.Popen[bytes] | None = None
+    port: int = 0
+
+    def start(self, workers: int = 1) -> None:
+        command = [
+            sys.executable,
+            "-m",
+            "uvicorn",
+            "server.app:create_app",
+            "--factory",
+            "--host",
+            "127.0.0.1",
+        ]
+        command += ["--port", str(self.port), "--workers", str(workers), "--log-level", "warning"]
+        self.process = subprocess.Popen(command, cwd=ROOT, env=self.env)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1).status_code < 500:
+                    return
+            except httpx.HTTPError:
+                pass
+            if self.process.poll() is not None:
+                raise RuntimeError(f"server exited with {self.process.returncode}")
+            time.sleep(0.1)
+        raise RuntimeError("server did not start within 30 s")
+
+    def kill(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait(10)
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+
+
+@pytest.fixture
+def live_server(settings) -> Iterator[LiveServer]:
+    """A real uvicorn process on the test database (for concurrency, kill and browser tests)."""
+    port = free_port()
+    env = os.environ | {
+        "DEXPREFS_ENVIRONMENT": "test",
+        "DEXPREFS_DATABASE_URL": settings.database_url,
+        "DEXPREFS_BROKER_URL": settings.broker_url,
+        "DEXPREFS_RESULT_BACKEND": settings.result_backend,
+        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
+        "DEXPREFS_SECRET_KEY": settings.secret_key,
+        "DEXPREFS_LEASE_SECONDS": str(settings.lease_seconds),
+    }
+    server = LiveServer(url=f"http://127.0.0.1:{port}", env=env, port=port)
+    server.start()
+    yield server
+    server.stop()

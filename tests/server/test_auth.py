@@ -1,0 +1,78 @@
+from __future__ import annotations
+
+from server.db.models import User
+from server.security import create_access_token
+
+
+def test_token_for_right_password_and_401_for_wrong(client, make_user):
+    account = make_user("labeler", username="ana")
+    ok = client.post("/api/v1/auth/token", data={"username": "ana", "password": account.password})
+    assert ok.status_code == 200 and ok.json()["token_type"] == "bearer"
+    me = client.get("/api/v1/users/me", headers={"Authorization": f"Bearer {ok.json()['access_token']}"})
+    assert me.json() == {"id": account.id, "username": "ana", "role": "labeler", "active": True}
+    bad = client.post("/api/v1/auth/token", data={"username": "ana", "password": "not-it-at-all"})
+    assert bad.status_code == 401 and "wrong username or password" in bad.json()["detail"]
+    nobody = client.post("/api/v1/auth/token", data={"username": "ghost", "password": "whatever-1"})
+    assert nobody.status_code == 401
+
+
+def test_password_is_stored_hashed(db, make_user):
+    account = make_user("labeler")
+    with db.session() as session:
+        stored = session.get(User, account.id).password_hash
+    assert account.password not in stored and stored.startswith("$argon2")
+
+
+def test_admin_routes_refuse_anonymous_401_and_labelers_403(client, make_user):
+    labeler = make_user("labeler")
+    body = {"username": "new-user", "password": "password-123", "role": "labeler"}
+    assert client.post("/api/v1/users", json=body).status_code == 401
+    forbidden = client.post("/api/v1/users", json=body, headers=labeler.headers)
+    assert forbidden.status_code == 403 and forbidden.json()["detail"] == "admins only"
+    assert (
+        client.post(
+            "/api/v1/batches", json={"purpose": "train", "pairs": [[1, 2]]}, headers=labeler.headers
+        ).status_code
+        == 403
+    )
+    assert client.get("/api/v1/exports/preferences", headers=labeler.headers).status_code == 403
+
+
+def test_garbage_and_expired_tokens_are_401(client, make_user, settings):
+    account = make_user("admin")
+    assert client.get("/api/v1/users/me", headers={"Authorization": "Bearer not.a.token"}).status_code == 401
+    expired, _ = create_access_token(account.id, settings.secret_key, minutes=-1)
+    assert client.get("/api/v1/users/me", headers={"Authorization": f"Bearer {expired}"}).status_code == 401
+    forged, _ = create_access_token(account.id, "another-secret-" + "x" * 30, minutes=5)
+    assert client.get("/api/v1/users/me", headers={"Authorization": f"Bearer {forged}"}).status_code == 401
+
+
+def test_deactivated_user_loses_access(client, db, make_user):
+    account = make_user("labeler")
+    with db.session() as session:
+        session.get(User, account.id).active = False
+        session.commit()
+    assert client.get("/api/v1/users/me", headers=account.headers).status_code == 401
+
+
+def test_page_login_sets_a_session_cookie_that_the_api_accepts(client, make_user):
+    account = make_user("labeler", username="bea")
+    page = client.get("/label", follow_redirects=False)
+    assert page.status_code == 303 and page.headers["location"].startswith("/login")
+    wrong = client.post("/login", data={"username": "bea", "password": "nope-nope"}, follow_redirects=False)
+    assert wrong.status_code == 401 and "Wrong username or password" in wrong.text
+    ok = client.post(
+        "/login",
+        data={"username": "bea", "password": account.password, "next": "//evil.example"},
+        follow_redirects=False,
+    )
+    assert ok.status_code == 303 and ok.headers["location"] == "/label"
+    cookie = ok.cookies.get("dexprefs_session")
+    assert cookie and "httponly" in ok.headers["set-cookie"].lower()
+    client.cookies.set("dexprefs_session", cookie)
+    assert client.get("/api/v1/users/me").json()["username"] == "bea"
+    label_page = client.get("/label")
+    assert label_page.status_code == 200 and 'id="answer-left"' in label_page.text
+    client.post("/logout")
+    client.cookies.clear()
+    assert client.get("/api/v1/users/me").status_code == 401

@@ -1,0 +1,33 @@
+from __future__ import annotations
+
+from tests.conftest import FAKE_MP4
+
+
+def test_video_url_supports_range_requests_without_login(client, make_user, make_batch, app):
+    make_batch(n_pairs=1)
+    labeler = make_user("labeler")
+    url = client.get("/api/v1/pairs/next", headers=labeler.headers).json()["left"]["video_url"]
+    anonymous = app and client  # the signed URL needs no cookie or header
+    full = anonymous.get(url)
+    assert full.status_code == 200 and full.content == FAKE_MP4
+    assert full.headers["content-type"] == "video/mp4" and full.headers["accept-ranges"] == "bytes"
+    part = anonymous.get(url, headers={"Range": "bytes=4-11"})
+    assert part.status_code == 206 and part.content == b"ftypisom"
+    assert part.headers["content-range"] == f"bytes 4-11/{len(FAKE_MP4)}"
+
+
+def test_tampered_missing_or_escaping_media_paths_are_refused(client, admin, upload):
+    trajectory = upload()
+    detail = client.get(f"/api/v1/trajectories/{trajectory}", headers=admin.headers).json()
+    path, query = detail["video_url"].split("?")
+    assert client.get(path).status_code == 401
+    assert client.get(f"{path}?{query.replace('sig=', 'sig=0')}").status_code == 403
+    other = path.replace(f"/{trajectory}/", f"/{trajectory + 1}/")
+    assert client.get(f"{other}?{query}").status_code == 403
+    assert client.get(path, headers=admin.headers).status_code == 200  # admins need no signature
+    for escape in (
+        "/media/../../etc/passwd",
+        "/media/%2e%2e/%2e%2e/etc/passwd",
+        "/media/trajectories/../../secret_key",
+    ):
+        assert client.get(escape, headers=admin.headers).status_code == 404

@@ -1,0 +1,1 @@
+"""Celery workers: PPO, rollouts, rendering, reward-model training and fine-tuning."""

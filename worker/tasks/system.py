@@ -1,0 +1,24 @@
+"""Small tasks that tell whether a worker is alive and sees the same database and artifacts."""
+
+from __future__ import annotations
+
+import os
+import socket
+
+from sqlalchemy import text
+
+from server.config import get_settings
+from server.db.session import Database
+from worker.celery_app import app
+
+
+@app.task(name="system.ping")
+def ping() -> dict[str, object]:
+    settings = get_settings()
+    database = Database(settings)
+    try:
+        with database.engine.connect() as connection:
+            revision = connection.execute(text("SELECT version_num FROM alembic_version")).scalar()
+    finally:
+        database.dispose()
+    return {"host": socket.gethostname(), "pid": os.getpid(), "schema": revision}
