@@ -90,6 +90,7 @@
     }
     el.empty.hidden = true;
     const { pair, slot } = prepared;
+    scrubbing = false;
     current = { pair, slot, token: newToken(), shownAt: performance.now() };
     slot.root.hidden = false;
     slot.player.loop = el.loop.checked;
