@@ -216,6 +216,67 @@ def _run_demo_once(settings) -> None:  # type: ignore[no-untyped-def]
 
 
 @app.command()
+def demo() -> None:
+    """Create demo data: scripted hand motions on three tasks, rendered, in a train batch of pairs."""
+    from dexprefs import demo as demo_module
+
+    settings = _settings()
+    migrate()
+    try:
+        batch_id = demo_module.run(settings, console)
+    except Exception as exc:  # noqa: BLE001
+        raise fail(f"demo failed: {_first_line(exc)}") from None
+    console.print(f"demo batch {batch_id} is ready to label at /label")
+
+
+@app.command()
+def render(
+    trajectory: Annotated[int | None, typer.Option(help="a stored trajectory id")] = None,
+    npz: Annotated[
+        Path | None, typer.Argument(help="or an .npz with qpos", exists=True, dir_okay=False)
+    ] = None,
+    task: Annotated[str | None, typer.Option(help="the task of the .npz (if it does not say)")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="clip to write (for an .npz)")] = None,
+) -> None:
+    """Render a stored trajectory (into the artifact store and its row) or an .npz to a clip."""
+    from rich.progress import MofNCompleteColumn, TimeElapsedColumn
+
+    if (trajectory is None) == (npz is None):
+        raise fail("give either --trajectory ID or an .npz file", 2)
+    columns = (TextColumn("render"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=True) as progress:
+        bar = progress.add_task("render", total=None)
+
+        def advance(done: int, total: int) -> None:
+            progress.update(bar, completed=done, total=total)
+
+        try:
+            if trajectory is not None:
+                from server.artifacts import ArtifactStore
+                from server.db.session import Database
+                from worker.rendering import render_stored_trajectory
+
+                settings = _settings()
+                database = Database(settings)
+                try:
+                    outcome = render_stored_trajectory(
+                        database, ArtifactStore(settings.artifacts_dir), trajectory, progress=advance
+                    )
+                finally:
+                    database.dispose()
+                written = settings.artifacts_dir / outcome.video_path
+                note = "" if outcome.rendered else " (already rendered)"
+            else:
+                from sim.video import render_npz
+
+                info = render_npz(npz, out, task=task, progress=advance)
+                written, note = Path(info.path), f" ({info.num_frames} frames, {info.pipeline_fps:.0f} fps)"
+        except Exception as exc:  # noqa: BLE001
+            raise fail(f"render failed: {_first_line(exc)}") from None
+    console.print(f"wrote {written}{note}")
+
+
+@app.command()
 def export(
     out: Annotated[Path, typer.Option("--out", "-o", help="zip file to write")] = Path(
         "dexprefs-preferences.zip"

@@ -61,6 +61,12 @@ class Settings(BaseSettings):
     max_upload_mb: int = Field(default=512, ge=1)
     """Largest trajectory upload (arrays plus video) accepted."""
 
+    demo_seeds_per_task: int = Field(default=6, ge=2, le=50)
+    """Scripted rollouts per task that ``dexprefs demo`` (first ``make run``) renders."""
+
+    demo_max_steps: int = Field(default=120, ge=10, le=600)
+    """Longest demo rollout in control steps (60 Hz); clips play at 30 fps, so twice as long."""
+
     sqlite_synchronous: Literal["OFF", "NORMAL", "FULL"] = "NORMAL"
     """SQLite fsync policy in WAL mode. NORMAL never loses a commit when a process dies (what the
     kill test checks); FULL also survives a power cut at the cost of one fsync per commit."""

@@ -13,7 +13,7 @@ from server.services.errors import Invalid
 
 
 def create_batch(
-    session: Session, body: BatchCreate, default_labels_per_pair: int, created_by_id: int
+    session: Session, body: BatchCreate, default_labels_per_pair: int, created_by_id: int | None
 ) -> Batch:
     """Check every pair (known ids, same task, two different trajectories), then store all or nothing."""
     gold = body.gold_preferred

@@ -1,0 +1,67 @@
+"""`dexprefs up` (what `make run` starts) from an empty folder: migrate, admin, demo, API, worker."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from server.jobs import celery_client
+from tests.conftest import free_port
+
+pytestmark = pytest.mark.slow
+
+
+def test_up_serves_demo_videos_and_runs_a_worker(tmp_path: Path):
+    port = free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DEXPREFS_")}
+    env |= {"DEXPREFS_DEMO_SEEDS_PER_TASK": "2", "DEXPREFS_DEMO_MAX_STEPS": "15"}
+    command = [sys.executable, "-m", "dexprefs.cli", "up", "--port", str(port)]
+    up = subprocess.Popen(command, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            assert up.poll() is None, f"dexprefs up exited early: {up.stderr.read()}"
+            try:
+                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.5)
+        health = httpx.get(f"{base}/healthz").json()
+        assert health["database"]["detail"].startswith("sqlite") and health["broker"]["detail"].startswith(
+            "sqla+sqlite"
+        )
+
+        password = (tmp_path / "var" / "initial-admin-password").read_text().strip()
+        token = httpx.post(
+            f"{base}/api/v1/auth/token", data={"username": "admin", "password": password}
+        ).json()
+        headers = {"Authorization": f"Bearer {token['access_token']}"}
+        pair = httpx.get(f"{base}/api/v1/pairs/next", headers=headers)
+        assert pair.status_code == 200
+        video = httpx.get(base + pair.json()["left"]["video_url"], headers={"Range": "bytes=0-11"})
+        assert video.status_code == 206 and video.content[4:8] == b"ftyp"
+
+        client = celery_client(
+            f"sqla+sqlite:///{tmp_path / 'var' / 'broker.db'}",
+            f"db+sqlite:///{tmp_path / 'var' / 'results.db'}",
+        )
+        answer = client.send_task("system.ping", queue="sim", routing_key="sim").get(timeout=90)
+        assert answer["schema"] == "0001"
+    finally:
+        up.send_signal(signal.SIGTERM)
+        try:
+            _, err = up.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            up.kill()
+            _, err = up.communicate()
+    assert f"http://127.0.0.1:{port}/" in err and password in err
+    assert "Demo data:" in err
+    assert up.returncode == 0, err[-2000:]

@@ -1,0 +1,131 @@
+"""Job rows: the truth about background work, whatever the broker does.
+
+A task runs inside :func:`tracked_job`: the row goes ``running`` with a heartbeat that a thread
+refreshes, progress (current / total) is written as it happens (throttled), and the row ends
+``succeeded`` or ``failed`` with the reason. The CLI and the dashboard read the same row.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+from sqlalchemy import select, update
+
+from server.db.base import utcnow
+from server.db.models import Job, JobStatus
+from server.db.session import Database
+
+HEARTBEAT_SECONDS = 5.0
+PROGRESS_MIN_INTERVAL = 0.5
+
+
+@dataclass
+class JobHandle:
+    db: Database
+    job_id: int
+    _last_write: float = field(default=0.0)
+
+    def progress(self, current: int, total: int | None = None, message: str | None = None) -> None:
+        """Record progress; writes at most twice a second except for the final step."""
+        now = time.monotonic()
+        if now - self._last_write < PROGRESS_MIN_INTERVAL and (total is None or current < total):
+            return
+        self._last_write = now
+        values: dict[str, object] = {"current": current, "heartbeat_at": utcnow()}
+        if total is not None:
+            values["total"] = total
+        if message is not None:
+            values["message"] = message
+        with self.db.session() as session:
+            session.execute(update(Job).where(Job.id == self.job_id).values(**values))
+            session.commit()
+
+    def phase(self, name: str) -> None:
+        with self.db.session() as session:
+            session.execute(
+                update(Job).where(Job.id == self.job_id).values(phase=name, heartbeat_at=utcnow())
+            )
+            session.commit()
+
+
+def _claim(
+    db: Database, kind: str, target_id: int | None, job_id: int | None, iteration_id: int | None
+) -> int:
+    with db.session() as session:
+        job = session.get(Job, job_id) if job_id is not None else None
+        if job is None:
+            job = session.scalars(
+                select(Job)
+                .where(
+                    Job.kind == kind,
+                    Job.target_id == target_id,
+                    Job.status.in_([JobStatus.queued, JobStatus.running]),
+                )
+                .order_by(Job.id)
+            ).first()
+        if job is None:
+            job = Job(
+                kind=kind, target_id=target_id, iteration_id=iteration_id, status=JobStatus.queued, attempts=0
+            )
+            session.add(job)
+            session.flush()
+        now = utcnow()
+        job.status = JobStatus.running
+        job.attempts += 1
+        job.started_at = now
+        job.heartbeat_at = now
+        job.error = None
+        session.commit()
+        return job.id
+
+
+def _finish(db: Database, job_id: int, status: JobStatus, error: str | None) -> None:
+    with db.session() as session:
+        job = session.get(Job, job_id)
+        assert job is not None
+        job.status = status
+        job.error = error
+        job.finished_at = utcnow()
+        if status == JobStatus.succeeded and job.total is not None:
+            job.current = job.total
+        session.commit()
+
+
+@contextmanager
+def tracked_job(
+    db: Database,
+    kind: str,
+    target_id: int | None,
+    *,
+    job_id: int | None = None,
+    iteration_id: int | None = None,
+    heartbeat_seconds: float = HEARTBEAT_SECONDS,
+) -> Iterator[JobHandle]:
+    """Run work as the job row ``(kind, target_id)`` (or ``job_id``), heartbeat included."""
+    claimed = _claim(db, kind, target_id, job_id, iteration_id)
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(heartbeat_seconds):
+            with db.session() as session:
+                session.execute(update(Job).where(Job.id == claimed).values(heartbeat_at=utcnow()))
+                session.commit()
+
+    thread = threading.Thread(target=beat, name=f"heartbeat-job-{claimed}", daemon=True)
+    thread.start()
+    try:
+        yield JobHandle(db, claimed)
+    except BaseException as exc:
+        stop.set()
+        thread.join()
+        reason = f"{exc.__class__.__name__}: {exc}".strip()
+        _finish(db, claimed, JobStatus.failed, (reason + "\n" + traceback.format_exc(limit=8))[:4000])
+        raise
+    stop.set()
+    thread.join()
+    _finish(db, claimed, JobStatus.succeeded, None)

@@ -1,0 +1,32 @@
+"""Celery tasks of the ``sim`` queue: thin wrappers that load ids and call plain functions."""
+
+from __future__ import annotations
+
+from server.artifacts import ArtifactStore
+from server.config import get_settings
+from server.db.session import Database
+from worker.celery_app import app
+from worker.jobs import tracked_job
+from worker.rendering import render_stored_trajectory
+
+
+@app.task(name="sim.render_trajectory", acks_late=True)
+def render_trajectory(trajectory_id: int, job_id: int | None = None) -> dict[str, object]:
+    """Render a stored trajectory's clip; a clip that exists is not rendered again."""
+    settings = get_settings()
+    db = Database(settings)
+    try:
+        with tracked_job(db, "sim.render_trajectory", trajectory_id, job_id=job_id) as job:
+            outcome = render_stored_trajectory(
+                db,
+                ArtifactStore(settings.artifacts_dir),
+                trajectory_id,
+                progress=lambda i, n: job.progress(i, n),
+            )
+        return {
+            "trajectory_id": trajectory_id,
+            "video_path": outcome.video_path,
+            "rendered": outcome.rendered,
+        }
+    finally:
+        db.dispose()
