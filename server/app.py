@@ -18,6 +18,7 @@ from server.api.routes import (
     media,
     pages,
     pairs,
+    reports,
     trajectories,
     users,
 )
@@ -64,6 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         pairs.router,
         labels.router,
         exports.router,
+        reports.router,
         media.router,
         health.router,
         pages.router,

@@ -55,6 +55,12 @@ class Settings(BaseSettings):
     require_full_view: bool = True
     """The labeling page enables the answer buttons only after both clips played through once."""
 
+    repeat_fraction: float = Field(default=0.1, ge=0.0, le=1.0)
+    """Share of answers that come back to the same labeler later, sides swapped (self-consistency)."""
+
+    repeat_delay_seconds: int = Field(default=300, ge=0)
+    """How long a repeat pair waits before it can be served."""
+
     media_url_seconds: int = Field(default=2 * 60 * 60, ge=60)
     """Lifetime of a signed media URL."""
 

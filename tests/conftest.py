@@ -103,6 +103,7 @@ def settings(database_url: str, tmp_path: Path):
         secret_key=TEST_SECRET,
         lease_seconds=600,
         labels_per_pair=1,
+        repeat_fraction=0.0,
     )
 
 
@@ -266,6 +267,8 @@ def live_server(settings) -> Iterator[LiveServer]:
         "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
         "DEXPREFS_SECRET_KEY": settings.secret_key,
         "DEXPREFS_LEASE_SECONDS": str(settings.lease_seconds),
+        "DEXPREFS_REPEAT_FRACTION": str(settings.repeat_fraction),
+        "DEXPREFS_REPEAT_DELAY_SECONDS": str(settings.repeat_delay_seconds),
     }
     server = LiveServer(url=f"http://127.0.0.1:{port}", env=env, port=port)
     server.start()

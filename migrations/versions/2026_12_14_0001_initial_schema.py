@@ -2,7 +2,7 @@
 
 Revision ID: 0001
 Revises:
-Create Date: 2026-12-14 16:31:01.804017
+Create Date: 2026-12-14 16:42:40.915046
 """
 
 from collections.abc import Sequence
@@ -294,6 +294,8 @@ def upgrade() -> None:
         sa.Column("labels_missing", sa.Integer(), nullable=False),
         sa.Column("gold_preferred_id", sa.Integer(), nullable=True),
         sa.Column("repeat_of_id", sa.Integer(), nullable=True),
+        sa.Column("repeat_for_id", sa.Integer(), nullable=True),
+        sa.Column("not_before", server.db.base.UTCDateTime(), nullable=True),
         sa.Column("created_at", server.db.base.UTCDateTime(), nullable=False),
         sa.CheckConstraint(
             "labels_missing >= 0 AND labels_missing <= labels_wanted",
@@ -303,6 +305,9 @@ def upgrade() -> None:
         sa.ForeignKeyConstraint(["batch_id"], ["batch.id"], name=op.f("fk_pair_batch_id_batch")),
         sa.ForeignKeyConstraint(
             ["gold_preferred_id"], ["trajectory.id"], name=op.f("fk_pair_gold_preferred_id_trajectory")
+        ),
+        sa.ForeignKeyConstraint(
+            ["repeat_for_id"], ["user_account.id"], name=op.f("fk_pair_repeat_for_id_user_account")
         ),
         sa.ForeignKeyConstraint(["repeat_of_id"], ["pair.id"], name=op.f("fk_pair_repeat_of_id_pair")),
         sa.ForeignKeyConstraint(

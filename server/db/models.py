@@ -201,6 +201,10 @@ class Pair(Base):
     """For gold pairs: the trajectory whose answer is known to be better."""
     repeat_of_id: Mapped[int | None] = mapped_column(ForeignKey("pair.id"), default=None)
     """A repeat pair (shown later with swapped sides) points at the pair it repeats."""
+    repeat_for_id: Mapped[int | None] = mapped_column(ForeignKey("user_account.id"), default=None)
+    """A repeat pair is for the labeler who answered the original, and for nobody else."""
+    not_before: Mapped[datetime | None] = mapped_column(UTCDateTime, default=None)
+    """Not served before this time (repeats come back later, not right after the original)."""
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
     __table_args__ = (

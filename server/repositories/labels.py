@@ -44,3 +44,27 @@ def counts_for(session: Session, labeler_id: int, since: datetime) -> tuple[int,
         )
     ).one()
     return int(row[0]), int(row[1])
+
+
+def quality_rows(session: Session) -> list[tuple]:
+    """Per label: ``(labeler_id, username, pair_id, repeat_of_id, gold_preferred_id, trajectory_a_id,
+    choice, preferred_trajectory_id, watch_ms)``, for the label-quality report."""
+    from server.db.models import User
+
+    query = (
+        select(
+            Label.labeler_id,
+            User.username,
+            Label.pair_id,
+            Pair.repeat_of_id,
+            Pair.gold_preferred_id,
+            Pair.trajectory_a_id,
+            Label.choice,
+            Label.preferred_trajectory_id,
+            Label.watch_ms,
+        )
+        .join(Pair, Pair.id == Label.pair_id)
+        .join(User, User.id == Label.labeler_id)
+        .order_by(Label.id)
+    )
+    return [tuple(row) for row in session.execute(query)]

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import and_, exists, select
+from sqlalchemy import and_, exists, or_, select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -37,7 +37,8 @@ def candidate_pairs(
 ) -> list[tuple[int, int]]:
     """Open pairs this labeler may take: ``(pair_id, labels_missing)``, most labels missing first.
 
-    Never a pair this labeler labelled, never a pair another labeler holds an unexpired lease on.
+    Never a pair this labeler labelled, never a pair another labeler holds an unexpired lease on,
+    never another labeler's repeat pair, never a pair before its ``not_before``.
     """
     labelled_by_me = exists().where(and_(Label.pair_id == Pair.id, Label.labeler_id == labeler_id))
     held_by_other = exists().where(
@@ -46,6 +47,8 @@ def candidate_pairs(
     query = (
         select(Pair.id, Pair.labels_missing)
         .where(Pair.labels_missing > 0, ~labelled_by_me, ~held_by_other)
+        .where(or_(Pair.repeat_for_id.is_(None), Pair.repeat_for_id == labeler_id))
+        .where(or_(Pair.not_before.is_(None), Pair.not_before <= now))
         .where(Pair.id.not_in(list(exclude)) if exclude else True)
         # Both keys descending so that one backward scan of ix_pair_queue serves the query.
         .order_by(Pair.labels_missing.desc(), Pair.id.desc())

@@ -72,7 +72,7 @@ def next_pair(
         for pair_id, _missing in candidates:
             pair = session.get(Pair, pair_id)
             assert pair is not None
-            left = pair.trajectory_a_id if rng.random() < 0.5 else pair.trajectory_b_id
+            left = _left_for(session, pair, labeler_id, rng)
             if leases_repo.try_acquire(session, pair_id, labeler_id, left, now, expires_at):
                 session.commit()
                 return LeasedPair(
@@ -83,6 +83,20 @@ def next_pair(
                 )
     session.commit()
     return None
+
+
+def _left_for(session: Session, pair: Pair, labeler_id: int, rng: random.Random) -> int:
+    """Random side per lease; a repeat pair shows the trajectories the other way round from the
+    labeler's answer to the original, so that a consistent labeler has to press the other key."""
+    if pair.repeat_of_id is not None:
+        original = labels_repo.by_pair_and_labeler(session, pair.repeat_of_id, labeler_id)
+        if original is not None:
+            return (
+                pair.trajectory_b_id
+                if original.left_trajectory_id == pair.trajectory_a_id
+                else pair.trajectory_a_id
+            )
+    return pair.trajectory_a_id if rng.random() < 0.5 else pair.trajectory_b_id
 
 
 def release_pair(session: Session, labeler_id: int, pair_id: int) -> bool:
@@ -97,12 +111,23 @@ def release_pair(session: Session, labeler_id: int, pair_id: int) -> bool:
     return True
 
 
-def submit_label(session: Session, labeler_id: int, body: LabelCreate) -> tuple[Label, bool]:
+def submit_label(
+    session: Session,
+    labeler_id: int,
+    body: LabelCreate,
+    *,
+    repeat_fraction: float = 0.0,
+    repeat_delay_seconds: int = 300,
+    rng: random.Random | None = None,
+) -> tuple[Label, bool]:
     """Store a label; returns ``(label, created)``. Idempotent on ``(labeler, client_token)``.
 
     Raises Conflict when the labeler has no lease on the pair, someone else holds it, or the lease
-    expired; the label is in the database once this returns with ``created``.
+    expired; the label is in the database once this returns with ``created``. With probability
+    ``repeat_fraction`` the pair is queued again for this labeler alone, after a delay, to measure
+    self-consistency.
     """
+    rng = rng or random.SystemRandom()
     begin_write(session)
     existing = labels_repo.by_client_token(session, labeler_id, body.client_token)
     if existing is not None:
@@ -111,6 +136,8 @@ def submit_label(session: Session, labeler_id: int, body: LabelCreate) -> tuple[
 
     try:
         label = _store(session, labeler_id, body)
+        if rng.random() < repeat_fraction:
+            _queue_repeat(session, label.pair_id, labeler_id, repeat_delay_seconds)
         session.commit()
     except ServiceError:
         session.rollback()
@@ -133,6 +160,27 @@ def _same_submission(existing: Label, body: LabelCreate) -> Label:
             "use a new token for each answer"
         )
     return existing
+
+
+def _queue_repeat(session: Session, pair_id: int, labeler_id: int, delay_seconds: int) -> None:
+    original = session.get(Pair, pair_id)
+    assert original is not None
+    if original.repeat_of_id is not None:
+        return  # never a repeat of a repeat
+    session.add(
+        Pair(
+            batch_id=original.batch_id,
+            task=original.task,
+            trajectory_a_id=original.trajectory_a_id,
+            trajectory_b_id=original.trajectory_b_id,
+            labels_wanted=1,
+            labels_missing=1,
+            gold_preferred_id=original.gold_preferred_id,
+            repeat_of_id=original.id,
+            repeat_for_id=labeler_id,
+            not_before=utcnow() + timedelta(seconds=delay_seconds),
+        )
+    )
 
 
 def _store(session: Session, labeler_id: int, body: LabelCreate) -> Label:

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
 
-from server.api.deps import CurrentLabeler, SessionDep
+from server.api.deps import CurrentLabeler, SessionDep, SettingsDep
 from server.db.base import utcnow
 from server.db.models import Label
 from server.repositories import labels as labels_repo
@@ -32,8 +32,16 @@ def to_public(label: Label) -> LabelPublic:
     status_code=status.HTTP_201_CREATED,
     responses={200: {"description": "the same client_token again: the stored label, nothing new"}},
 )
-def add_label(body: LabelCreate, session: SessionDep, labeler: CurrentLabeler, response: Response):
-    label, created = submit_label(session, labeler.id, body)
+def add_label(
+    body: LabelCreate, session: SessionDep, settings: SettingsDep, labeler: CurrentLabeler, response: Response
+):
+    label, created = submit_label(
+        session,
+        labeler.id,
+        body,
+        repeat_fraction=settings.repeat_fraction,
+        repeat_delay_seconds=settings.repeat_delay_seconds,
+    )
     if not created:
         response.status_code = status.HTTP_200_OK
     return to_public(label)

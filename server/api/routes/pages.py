@@ -12,6 +12,7 @@ from fastapi.templating import Jinja2Templates
 from server.api.deps import SESSION_COOKIE, OptionalUser, SessionDep, SettingsDep
 from server.db.models import Role
 from server.security import create_access_token
+from server.services.quality import label_quality
 from server.services.users import authenticate
 
 TEMPLATES = Jinja2Templates(directory=Path(__file__).resolve().parents[3] / "frontend" / "templates")
@@ -86,3 +87,14 @@ def label_page(request: Request, user: OptionalUser, settings: SettingsDep):
 def _safe_next(target: str) -> str:
     # Only local paths: an open redirect after login would hand the session to another site.
     return target if target.startswith("/") and not target.startswith("//") else "/label"
+
+
+@router.get("/admin/labelers", response_class=HTMLResponse)
+def labelers_page(request: Request, user: OptionalUser, session: SessionDep):
+    if user is None:
+        return RedirectResponse("/login?next=/admin/labelers", status_code=status.HTTP_303_SEE_OTHER)
+    if user.role != Role.admin:
+        return HTMLResponse("<h1>403</h1><p>Admins only.</p>", status_code=status.HTTP_403_FORBIDDEN)
+    return TEMPLATES.TemplateResponse(
+        request, "admin_labelers.html", {"user": user, "report": label_quality(session)}
+    )
