@@ -26,64 +26,24 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from sqlalchemy import create_engine, insert, text
+from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from server.db.base import utcnow  # noqa: E402
-from server.db.models import Batch, BatchPurpose, Pair, Role, Trajectory, User  # noqa: E402
+from bench.lib.seeding import PASSWORD, seed  # noqa: E402
 from server.migrate import upgrade  # noqa: E402
-from server.security import hash_password  # noqa: E402
 
 PG_ADMIN_URL = os.environ.get(
     "DEXPREFS_BENCH_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:55432/postgres"
 )
-PASSWORD = "bench-password-1"
 
 
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
-
-
-def seed(url: str, clients: int, pairs: int) -> None:
-    engine = create_engine(url)
-    now = utcnow()
-    password_hash = hash_password(PASSWORD)  # one hash for all: the bench measures labeling, not login
-    with engine.begin() as connection:
-        connection.execute(
-            insert(User),
-            [
-                {"username": f"bench-{i}", "password_hash": password_hash, "role": Role.labeler, "active": True,
-                 "created_at": now}
-                for i in range(clients)
-            ],
-        )  # fmt: skip
-        n_traj = pairs + 1
-        connection.execute(
-            insert(Trajectory),
-            [
-                {"task": "HandOver", "length": 75, "n_hands": 2, "npz_path": f"trajectories/{i}/arrays.npz",
-                 "video_status": "none", "created_at": now}
-                for i in range(n_traj)
-            ],
-        )  # fmt: skip
-        first = connection.execute(text("SELECT min(id) FROM trajectory")).scalar()
-        batch_id = connection.execute(
-            insert(Batch).values(purpose=BatchPurpose.train, size=pairs, labels_per_pair=1, created_at=now)
-            .returning(Batch.id)
-        ).scalar()  # fmt: skip
-        rows = [
-            {"batch_id": batch_id, "task": "HandOver", "trajectory_a_id": first + i, "trajectory_b_id": first + i + 1,
-             "labels_wanted": 1, "labels_missing": 1, "created_at": now}
-            for i in range(pairs)
-        ]  # fmt: skip
-        for start in range(0, len(rows), 10_000):
-            connection.execute(insert(Pair), rows[start : start + 10_000])
-    engine.dispose()
 
 
 async def labeler(
@@ -141,7 +101,7 @@ def run_one(kind: str, clients: int, seconds: float, workers: int) -> dict[str, 
             admin.dispose()
 
     upgrade(url)
-    seed(url, clients, pairs=int(4000 * seconds) + 5000)
+    seed(url, labelers=clients, pairs=int(4000 * seconds) + 5000)
     port = free_port()
     env = os.environ | {
         "DEXPREFS_DATABASE_URL": url,

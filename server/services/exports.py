@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import time
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from datetime import UTC, datetime
@@ -306,10 +307,11 @@ def stream_preferences(
             if source is None or not source.is_file():
                 missing_arrays += 1
                 continue
-            with (
-                open(source, "rb") as src,
-                archive.open(f"arrays/{trajectory_id}.npz", "w", force_zip64=True) as dst,
-            ):
+            # Stored, not deflated: float arrays hardly compress, and deflating them would cost most
+            # of the export's time.
+            entry = zipfile.ZipInfo(f"arrays/{trajectory_id}.npz", date_time=time.gmtime()[:6])
+            entry.compress_type = zipfile.ZIP_STORED
+            with open(source, "rb") as src, archive.open(entry, "w", force_zip64=True) as dst:
                 while block := src.read(1 << 20):
                     dst.write(block)
                     yield sink.take()

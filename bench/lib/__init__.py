@@ -1,0 +1,1 @@
+"""Helpers shared by the benchmarks (and the tests that check the same properties at small scale)."""
