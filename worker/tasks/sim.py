@@ -30,3 +30,21 @@ def render_trajectory(trajectory_id: int, job_id: int | None = None) -> dict[str
         }
     finally:
         db.dispose()
+
+
+@app.task(name="sim.collect_trajectories", acks_late=True)
+def collect_trajectories(checkpoint_id: int, job_id: int | None = None) -> dict[str, object]:
+    """Roll out a kept checkpoint (5 trajectories) and queue their clips for rendering."""
+    from server.jobs import send_now
+    from worker.policies import collect_checkpoint
+
+    settings = get_settings()
+    db = Database(settings)
+    try:
+        with tracked_job(db, "sim.collect_trajectories", checkpoint_id, job_id=job_id):
+            ids = collect_checkpoint(db, ArtifactStore(settings.artifacts_dir), checkpoint_id)
+        for trajectory_id in ids:
+            send_now(settings, "sim.render_trajectory", trajectory_id)
+        return {"checkpoint_id": checkpoint_id, "trajectory_ids": ids}
+    finally:
+        db.dispose()

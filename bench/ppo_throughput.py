@@ -1,0 +1,129 @@
+"""PPO env steps/s (collect + update) vs batched sim stepping alone with random actions.
+
+Same task, same N, same process. The baseline is the loop a user would write: `sim.make(task, N)`,
+`reset()`, then `step(uniform random actions in [-1, 1])` and nothing else. PPO is
+`worker.training.ppo.train_policy` with the paper's config for the task (networks [1024, 1024, 512],
+8 steps x N per iteration, 5 epochs x 4 minibatches); its rate is N * rollout_steps / iteration_s,
+where iteration_s covers collection (policy inference + env stepping + storage), GAE and the update.
+Checkpoint writing and env construction are excluded. Rounds alternate baseline and PPO (PPO resumes
+its run each round) so load from other processes hits both alike; medians are reported.
+
+Goal: ratio = ppo / baseline >= 0.6. The last line printed is one JSON object
+`{"metric", "value", "baseline", "ratio", "unit"}`.
+
+    .venv/bin/python bench/ppo_throughput.py [--task HandOver] [--num-envs 64] [--rounds 3]
+        [--iterations 3] [--threads N] [--hidden 1024 1024 512]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def sim_steps_per_s(task: str, num_envs: int, steps: int, seed: int) -> float:
+    import sim
+
+    env = sim.make(task, num_envs=num_envs, seed=seed)
+    rng = np.random.default_rng(seed)
+    env.reset()
+    actions = rng.uniform(-1.0, 1.0, size=(steps + 1, num_envs, env.act_dim)).astype(np.float32)
+    env.step(actions[0])  # warm-up
+    t0 = time.perf_counter()
+    for k in range(1, steps + 1):
+        env.step(actions[k])
+    return num_envs * steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="HandOver")
+    ap.add_argument("--num-envs", type=int, default=64)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--iterations", type=int, default=3, help="PPO iterations per round")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch intra-op threads (1: robust on a shared machine; sim keeps its own pool)",
+    )
+    ap.add_argument(
+        "--hidden",
+        type=int,
+        nargs="+",
+        default=None,
+        help="actor and critic hidden sizes (default: the paper's 1024 1024 512)",
+    )
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    import torch
+
+    import sim
+    from worker.training.ppo import config_for_task, train_policy
+
+    torch.set_num_threads(args.threads)
+    tasks = sim.list_tasks()
+    if args.task not in tasks:
+        raise SystemExit(f"task {args.task!r} is not registered (sim.list_tasks() = {tasks})")
+
+    run_dir = Path(tempfile.mkdtemp(prefix="ppo_bench_"))
+    nets = {"actor_hidden": tuple(args.hidden), "critic_hidden": tuple(args.hidden)} if args.hidden else {}
+    base = config_for_task(
+        args.task, num_envs=args.num_envs, seed=args.seed, checkpoint_every=10**9, eval_episodes=0, **nets
+    )
+    steps_per_round = base.rollout_steps * args.iterations
+    baseline_rates: list[float] = []
+    iteration_rows: list[dict[str, Any]] = []
+    for r in range(args.rounds):
+        baseline_rates.append(sim_steps_per_s(args.task, args.num_envs, steps_per_round, args.seed + r))
+        cfg = dataclasses.replace(base, total_iterations=(r + 1) * args.iterations)
+        rows: list[dict[str, Any]] = []
+        train_policy(cfg, run_dir, on_metrics=rows.append)
+        iteration_rows += rows[1:] if r == 0 else rows  # the very first iteration warms torch up
+        print(
+            f"round {r}: sim {baseline_rates[-1]:.0f} steps/s, PPO "
+            f"{statistics.median(x['env_steps_per_s'] for x in rows):.0f} steps/s",
+            file=sys.stderr,
+        )
+
+    sec_per_iter = statistics.median(x["iteration_s"] for x in iteration_rows)
+    collect_s = statistics.median(x["collect_s"] for x in iteration_rows)
+    update_s = statistics.median(x["update_s"] for x in iteration_rows)
+    ppo = base.num_envs * base.rollout_steps / sec_per_iter
+    baseline = statistics.median(baseline_rates)
+    print(
+        f"task {args.task}, N={args.num_envs}, {base.rollout_steps} steps/iteration, "
+        f"nets {list(base.actor_hidden)}, torch threads {args.threads}"
+    )
+    print(f"sim stepping alone (random actions): {baseline:.1f} env steps/s")
+    print(
+        f"PPO (collect + update): {ppo:.1f} env steps/s; {sec_per_iter:.3f} s per iteration "
+        f"(collect {collect_s:.3f} s, update {update_s:.3f} s)"
+    )
+    print(
+        json.dumps(
+            {
+                "metric": "ppo_env_steps_per_s",
+                "value": round(ppo, 2),
+                "baseline": round(baseline, 2),
+                "ratio": round(ppo / baseline, 4),
+                "unit": "env_steps/s",
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

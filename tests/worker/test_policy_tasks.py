@@ -1,0 +1,67 @@
+"""Policy rows through the PPO trainer and trajectory collection, on a real task at tiny budgets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sqlalchemy import select
+
+from server.artifacts import ArtifactStore
+from server.db.models import Checkpoint, Policy, TrainingMetric, Trajectory, VideoStatus
+from worker.policies import collect_checkpoint, train_policy_row
+
+TINY = {
+    "num_envs": 8,
+    "total_iterations": 4,
+    "checkpoint_every": 2,
+    "eval_episodes": 2,
+    "keep_success_threshold": 0.0,
+    "actor_hidden": [32, 32],
+    "critic_hidden": [32, 32],
+}
+
+
+@pytest.mark.slow
+def test_train_two_policies_in_order_then_collect(db, settings):
+    store = ArtifactStore(settings.artifacts_dir)
+    with db.session() as session:
+        first = Policy(task="HandOver", seed=1, config=TINY | {"variant": "diversity"})
+        second = Policy(task="HandOver", seed=2, config=TINY | {"variant": "diversity"})
+        session.add_all([first, second])
+        session.commit()
+        first_id, second_id = first.id, second.id
+
+    with pytest.raises(RuntimeError, match="no checkpoint yet"):
+        train_policy_row(db, store, second_id)
+    steps: list[tuple[int, int]] = []
+    assert train_policy_row(db, store, first_id, progress=lambda i, n: steps.append((i, n))) == 4
+    assert steps[-1] == (4, 4)
+    assert train_policy_row(db, store, second_id) == 4  # trained against the first
+    assert train_policy_row(db, store, first_id) == 4  # run again: resumes at the end, no new rows
+
+    with db.session() as session:
+        metrics = session.scalars(select(TrainingMetric).where(TrainingMetric.policy_id == first_id)).all()
+        assert sorted(m.step for m in metrics) == [1, 2, 3, 4]
+        assert all(np.isfinite(m.values["task_reward"]) for m in metrics)
+        assert metrics[0].values["n_finished"] == 0
+        second_metrics = session.scalars(
+            select(TrainingMetric).where(TrainingMetric.policy_id == second_id)
+        ).all()
+        assert second_metrics[0].values["n_finished"] == 1
+        checkpoints = session.scalars(
+            select(Checkpoint).where(Checkpoint.policy_id == first_id).order_by(Checkpoint.step)
+        ).all()
+        assert [c.step for c in checkpoints] == [2, 4]
+        assert all(c.kept and c.success_rate is not None for c in checkpoints)
+        checkpoint_id = checkpoints[-1].id
+
+    ids = collect_checkpoint(db, store, checkpoint_id, num_rollouts=2)
+    assert len(ids) == 2 and collect_checkpoint(db, store, checkpoint_id, num_rollouts=2) == ids
+    with db.session() as session:
+        rows = session.scalars(select(Trajectory).where(Trajectory.id.in_(ids))).all()
+    for row in rows:
+        assert row.policy_id == first_id and row.video_status == VideoStatus.pending
+        with np.load(store.path(row.npz_path)) as arrays:
+            assert arrays["joint_pos"].shape == (row.length, 2, 24)
+            assert arrays["actions"].shape == (row.length, 2, 20)
+            assert arrays["qpos"].shape[0] == row.length

@@ -1,0 +1,183 @@
+"""Policy rows <-> the PPO trainer and trajectory collection (Alg. 1, SPEC 2.1-2.3).
+
+Both functions are safe to run twice: training resumes from the policy's last checkpoint, metric
+rows of re-run iterations are replaced, checkpoint rows are upserted by step, and a checkpoint's
+trajectories are collected once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import delete, select
+
+from server.artifacts import ArtifactStore
+from server.db.base import utcnow
+from server.db.models import Checkpoint, Policy, TrainingMetric, Trajectory, VideoStatus
+from server.db.session import Database
+
+Progress = Callable[[int, int], None]
+
+
+def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
+    clean: dict[str, Any] = {}
+    for key, value in row.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            clean[key] = None
+        elif isinstance(value, (str, int, float, bool)) or value is None:
+            clean[key] = value
+        elif hasattr(value, "item"):
+            clean[key] = value.item()
+        else:
+            clean[key] = str(value)
+    return clean
+
+
+def policy_run_dir(store: ArtifactStore, policy_id: int) -> Path:
+    return store.path(f"policies/{policy_id}")
+
+
+def finished_policies(db: Database, policy: Policy) -> list[int]:
+    """Policies of the same set (iteration, task, kind) trained before this one: S of Alg. 1."""
+    with db.session() as session:
+        return list(
+            session.scalars(
+                select(Policy.id)
+                .where(
+                    Policy.task == policy.task,
+                    Policy.kind == policy.kind,
+                    Policy.id < policy.id,
+                    Policy.iteration_id.is_(None)
+                    if policy.iteration_id is None
+                    else Policy.iteration_id == policy.iteration_id,
+                )
+                .order_by(Policy.id)
+            )
+        )
+
+
+def train_policy_row(
+    db: Database, store: ArtifactStore, policy_id: int, progress: Progress | None = None
+) -> int:
+    """Train (or resume) the policy's PPO run; returns the last completed iteration."""
+    from worker.training.ppo.checkpoints import latest_checkpoint, load_agent
+    from worker.training.ppo.config import config_for_task
+    from worker.training.ppo.trainer import train_policy
+
+    with db.session() as session:
+        policy = session.get(Policy, policy_id)
+        if policy is None:
+            raise ValueError(f"policy {policy_id} does not exist")
+        session.expunge(policy)
+    config = config_for_task(policy.task, **{**policy.config, "seed": policy.seed})
+    finished = []
+    for other in finished_policies(db, policy):
+        last = latest_checkpoint(policy_run_dir(store, other))
+        if last is None:
+            raise RuntimeError(
+                f"policy {other} of the same set has no checkpoint yet (Alg. 1 trains them in order)"
+            )
+        finished.append(load_agent(last))
+
+    def on_metrics(row: dict[str, Any]) -> None:
+        with db.session() as session:
+            step = int(row["iteration"])
+            session.execute(
+                delete(TrainingMetric).where(
+                    TrainingMetric.policy_id == policy_id, TrainingMetric.step == step
+                )
+            )
+            session.add(
+                TrainingMetric(policy_id=policy_id, step=step, values=_json_safe(row), created_at=utcnow())
+            )
+            session.commit()
+
+    def on_checkpoint(path: Path, evaluation: Any) -> None:
+        step = int(path.name.split("_")[-1])
+        relative = path.relative_to(store.root).as_posix()
+        with db.session() as session:
+            row = session.scalars(
+                select(Checkpoint).where(Checkpoint.policy_id == policy_id, Checkpoint.step == step)
+            ).one_or_none()
+            if row is None:
+                row = Checkpoint(policy_id=policy_id, step=step, path=relative, created_at=utcnow())
+                session.add(row)
+            row.path = relative
+            if evaluation is not None:
+                row.success_rate = float(evaluation.success_rate)
+                row.kept = bool(evaluation.kept)
+            session.commit()
+
+    result = train_policy(
+        config,
+        policy_run_dir(store, policy_id),
+        finished=finished,
+        on_metrics=on_metrics,
+        on_progress=progress,
+        on_checkpoint=on_checkpoint,
+    )
+    return result.iteration
+
+
+def collect_checkpoint(
+    db: Database, store: ArtifactStore, checkpoint_id: int, num_rollouts: int = 5, deterministic: bool = True
+) -> list[int]:
+    """Roll out a checkpoint ``num_rollouts`` times; one trajectory row (video pending) each.
+    A checkpoint whose trajectories exist is not rolled out again; their ids are returned."""
+    from worker.training.ppo.collect import collect_trajectories
+
+    with db.session() as session:
+        checkpoint = session.get(Checkpoint, checkpoint_id)
+        if checkpoint is None:
+            raise ValueError(f"checkpoint {checkpoint_id} does not exist")
+        existing = list(
+            session.scalars(
+                select(Trajectory.id).where(Trajectory.checkpoint_id == checkpoint_id).order_by(Trajectory.id)
+            )
+        )
+        if existing:
+            return existing
+        policy = session.get(Policy, checkpoint.policy_id)
+        assert policy is not None
+        task, seed, path = policy.task, policy.seed, checkpoint.path
+    folder = f"trajectories/checkpoint-{checkpoint_id}"
+    rows = collect_trajectories(
+        store.path(path),
+        task,
+        store.path(folder),
+        num_rollouts=num_rollouts,
+        deterministic=deterministic,
+        seed=seed * 1000 + checkpoint_id,
+        metadata={"checkpoint_id": checkpoint_id},
+    )
+    ids = []
+    with db.session() as session:
+        for row in rows:
+            trajectory = Trajectory(
+                task=task,
+                policy_id=policy.id,
+                checkpoint_id=checkpoint_id,
+                seed=int(row["seed"]),
+                length=int(row["length"]),
+                n_hands=int(_n_hands(Path(row["path"]))),
+                success=bool(row["success"]),
+                episode_return=float(row["return"]),
+                npz_path=Path(row["path"]).relative_to(store.root).as_posix(),
+                video_status=VideoStatus.pending,
+                created_at=utcnow(),
+            )
+            session.add(trajectory)
+            session.flush()
+            ids.append(trajectory.id)
+        session.commit()
+    return ids
+
+
+def _n_hands(npz: Path) -> int:
+    import numpy as np
+
+    with np.load(npz) as arrays:
+        return int(arrays["joint_pos"].shape[1])

@@ -1,0 +1,1 @@
+"""Reports the server serves as artifacts: policy diversity, t-SNE, consistency plots."""

@@ -1,0 +1,171 @@
+"""PPO configuration: the paper's defaults (appendix "Hyperparameters", Bi-DexHands' PPO) in one dataclass.
+
+Every field has a docstring; the config is saved as JSON beside every checkpoint, so each artifact
+says how it was made. Per-task overrides from the paper's table live in `TASK_OVERRIDES`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+Variant = Literal["none", "entropy", "diversity"]
+VARIANTS: tuple[str, ...] = ("none", "entropy", "diversity")
+
+
+@dataclass
+class PPOConfig:
+    """Hyperparameters of one PPO run (one policy of a task's diverse set)."""
+
+    # --- run ---
+    task: str = "HandOver"
+    """Task name passed to `sim.make`."""
+    num_envs: int = 64
+    """Parallel environments N (paper: 2048 on GPU; CPU runs use a few dozen)."""
+    seed: int = 0
+    """Seeds torch, numpy and the environments."""
+    total_iterations: int = 200
+    """PPO iterations (collect + update); the paper's "20000 episodes" are 20000 iterations."""
+    device: str = "cpu"
+    """Torch device of the networks and the rollout buffer ("cuda" on GPU workers); sim runs on CPU."""
+
+    # --- rollout and GAE ---
+    rollout_steps: int = 8
+    """Env steps per env per iteration (the table's "episode-length"); batch = N * rollout_steps."""
+    gamma: float = 0.96
+    """Discount."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    bootstrap_truncated: bool = False
+    """Add gamma * V(final_obs) to the reward of time-out steps (needs `info["final_obs"]`).
+    Off by default: Bi-DexHands treats time-outs as terminal."""
+
+    # --- update ---
+    num_epochs: int = 5
+    """Optimisation epochs over each batch."""
+    num_minibatches: int = 4
+    """Minibatches per epoch."""
+    clip_range: float = 0.2
+    """PPO ratio clip epsilon."""
+    clip_value_loss: bool = True
+    """Clip the value prediction around the old value by `clip_range` (Bi-DexHands does)."""
+    value_loss_coef: float = 2.0
+    """Weight of the value loss."""
+    entropy_coef: float = 0.0
+    """Entropy weight of the `none` and `diversity` variants (the table: 0, 0.02 for TwoCatchUnderarm)."""
+    max_grad_norm: float = 1.0
+    """Global gradient-norm clip."""
+    normalize_advantages: bool = True
+    """Standardise advantages over the whole batch before the epochs."""
+
+    # --- optimiser and adaptive learning rate ---
+    learning_rate: float = 3e-4
+    """Initial Adam learning rate."""
+    adaptive_lr: bool = True
+    """Adapt lr per minibatch from the analytic Gaussian KL(old || new)."""
+    desired_kl: float = 0.016
+    """Target KL: KL > 2 * desired -> lr / 1.5; KL < desired / 2 -> lr * 1.5."""
+    lr_min: float = 1e-5
+    """Lower bound of the adaptive lr."""
+    lr_max: float = 1e-2
+    """Upper bound of the adaptive lr."""
+
+    # --- networks ---
+    actor_hidden: tuple[int, ...] = (1024, 1024, 512)
+    """Actor MLP hidden sizes (ELU)."""
+    critic_hidden: tuple[int, ...] = (1024, 1024, 512)
+    """Critic MLP hidden sizes (ELU)."""
+    init_noise_std: float = 0.8
+    """Initial action std; the state-independent log-std starts at log(init_noise_std)."""
+
+    # --- observations ---
+    obs_clip: float = 5.0
+    """Observations (normalised ones when `normalize_obs`) are clipped to +-obs_clip."""
+    normalize_obs: bool = False
+    """Running mean/var observation normalisation (rl_games has it, Bi-DexHands does not)."""
+
+    # --- diverse policy generation (eq. add_loss, Alg. 1) ---
+    variant: Variant = "none"
+    """`none`: plain PPO; `entropy`: entropy bonus zeta; `diversity`: xi * l_d(S) against finished ones."""
+    zeta: float = 0.02
+    """Entropy weight of the `entropy` variant (paper: 0.02)."""
+    xi: float = 0.05
+    """Weight of the diversity loss l_d(S) in the `diversity` variant (not given in the paper)."""
+    diversity_delta: float = 1.0
+    """Guard of l_d: log pi_i above -1 - delta is continued linearly (see `losses.diversity_loss`)."""
+
+    # --- checkpoints and evaluation ---
+    checkpoint_every: int = 50
+    """Save a checkpoint every K iterations (paper: 1000) and at the last iteration."""
+    eval_episodes: int = 10
+    """Episodes per checkpoint evaluation (one per env); 0 skips evaluation."""
+    eval_deterministic: bool = True
+    """Evaluate with the mean action."""
+    keep_success_threshold: float = 0.5
+    """A checkpoint is kept for trajectory collection when its success rate is >= this."""
+
+    def __post_init__(self) -> None:
+        self.actor_hidden = tuple(int(h) for h in self.actor_hidden)
+        self.critic_hidden = tuple(int(h) for h in self.critic_hidden)
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if (self.num_envs * self.rollout_steps) % self.num_minibatches:
+            raise ValueError("num_envs * rollout_steps must be divisible by num_minibatches")
+
+    @property
+    def batch_size(self) -> int:
+        """Transitions per iteration."""
+        return self.num_envs * self.rollout_steps
+
+    @property
+    def minibatch_size(self) -> int:
+        """Transitions per minibatch."""
+        return self.batch_size // self.num_minibatches
+
+    @property
+    def effective_entropy_coef(self) -> float:
+        """The entropy weight actually used: zeta for the `entropy` variant, else `entropy_coef`."""
+        return self.zeta if self.variant == "entropy" else self.entropy_coef
+
+    @property
+    def effective_xi(self) -> float:
+        """The diversity weight actually used: xi for the `diversity` variant, else 0."""
+        return self.xi if self.variant == "diversity" else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["actor_hidden"] = list(self.actor_hidden)
+        d["critic_hidden"] = list(self.critic_hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PPOConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown PPOConfig fields: {sorted(unknown)}")
+        return cls(**d)
+
+    def save_json(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True))
+
+    @classmethod
+    def load_json(cls, path: str | Path) -> PPOConfig:
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+
+TASK_OVERRIDES: dict[str, dict[str, Any]] = {
+    "LiftUnderarm": {"rollout_steps": 20, "num_epochs": 10},
+    "BlockStack": {"num_minibatches": 8, "num_epochs": 2, "gamma": 0.9},
+    "TwoCatchUnderarm": {"entropy_coef": 0.02},
+}
+"""The paper's per-task columns; every other task uses the defaults."""
+
+
+def config_for_task(task: str, **overrides: Any) -> PPOConfig:
+    """Defaults, then the paper's overrides for `task`, then `overrides` (which win)."""
+    values: dict[str, Any] = {"task": task, **TASK_OVERRIDES.get(task, {}), **overrides}
+    return PPOConfig(**values)
