@@ -46,11 +46,14 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-async def labeler(
-    http: httpx.AsyncClient, name: str, stop_at: float, rounds: list[float], errors: list[str]
-) -> None:
+async def login(http: httpx.AsyncClient, name: str) -> dict[str, str]:
     token = (await http.post("/api/v1/auth/token", data={"username": name, "password": PASSWORD})).json()
-    headers = {"Authorization": f"Bearer {token['access_token']}"}
+    return {"Authorization": f"Bearer {token['access_token']}"}
+
+
+async def labeler(
+    http: httpx.AsyncClient, headers: dict[str, str], stop_at: float, rounds: list[float], errors: list[str]
+) -> None:
     while time.perf_counter() < stop_at:
         start = time.perf_counter()
         pair = await http.get("/api/v1/pairs/next", headers=headers)
@@ -70,15 +73,20 @@ async def labeler(
 async def load(base: str, clients: int, seconds: float) -> tuple[list[float], list[str], float]:
     limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
     async with httpx.AsyncClient(base_url=base, timeout=60, limits=limits) as http:
-        # Log in first (argon2 is slow on purpose), then measure only labeling.
-        rounds: list[float] = []
+        # Log in first, a few at a time (argon2 is slow on purpose), then measure only labeling.
+        tokens: list[dict[str, str]] = []
+        for start in range(0, clients, 8):
+            tokens += await asyncio.gather(
+                *(login(http, f"bench-{i}") for i in range(start, min(start + 8, clients)))
+            )
         errors: list[str] = []
         warm_stop = time.perf_counter() + 2
-        await asyncio.gather(*(labeler(http, f"bench-{i}", warm_stop, [], errors) for i in range(clients)))
+        await asyncio.gather(*(labeler(http, headers, warm_stop, [], errors) for headers in tokens))
         errors.clear()
+        rounds: list[float] = []
         started = time.perf_counter()
         stop_at = started + seconds
-        await asyncio.gather(*(labeler(http, f"bench-{i}", stop_at, rounds, errors) for i in range(clients)))
+        await asyncio.gather(*(labeler(http, headers, stop_at, rounds, errors) for headers in tokens))
         return rounds, errors, time.perf_counter() - started
 
 
@@ -112,7 +120,7 @@ def run_one(kind: str, clients: int, seconds: float, workers: int) -> dict[str, 
     }
     server = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory", "--port", str(port),
-         "--workers", str(workers), "--log-level", "warning", "--no-access-log"],
+         "--workers", str(workers), "--log-level", "warning", "--no-access-log", "--timeout-keep-alive", "60"],
         cwd=ROOT, env=env,
     )  # fmt: skip
     try:

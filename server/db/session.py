@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -9,7 +10,7 @@ from typing import Any
 
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import Connection, make_url
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session, SessionTransaction, sessionmaker
 
 from server.config import Settings
 
@@ -23,7 +24,11 @@ def create_db_engine(url: str, *, sqlite_synchronous: str = "NORMAL", pool_size:
 
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
-    engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False}, pool_size=pool_size)
+    # One connection per request thread (anyio's pool has 40): SQLite connections are cheap, and a
+    # request waiting on the write lock must not also wait for a pooled connection.
+    engine = create_engine(
+        url, connect_args={"timeout": 30, "check_same_thread": False}, pool_size=pool_size * 2, max_overflow=pool_size
+    )
 
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
@@ -51,12 +56,47 @@ def make_session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(bind=engine, expire_on_commit=False, autoflush=False)
 
 
+_WRITE_LOCKS: dict[str, threading.Lock] = {}
+_WRITE_LOCKS_GUARD = threading.Lock()
+_HELD_LOCK = "dexprefs_sqlite_write_lock"
+
+
+def _write_lock(engine: Engine) -> threading.Lock:
+    key = str(engine.url)
+    with _WRITE_LOCKS_GUARD:
+        return _WRITE_LOCKS.setdefault(key, threading.Lock())
+
+
 def begin_write(session: Session) -> None:
     """Start the session's transaction as a writer. Call before the first statement of a
-    read-then-write transaction; a no-op on PostgreSQL, whose row locks handle it."""
+    read-then-write transaction.
+
+    SQLite has one writer at a time. Threads of this process queue on a lock for it, because
+    SQLite's own busy handler polls with sleeps of up to 100 ms and, with dozens of waiting
+    request threads, leaves the lock idle most of the time; between processes busy_timeout still
+    applies. On PostgreSQL this only starts the transaction: row locks do the rest.
+    """
     if session.in_transaction():
         session.commit()
-    session.connection(execution_options={WRITE_OPTION: True})
+    bind = session.get_bind()
+    if bind.dialect.name != "sqlite":
+        session.connection()
+        return
+    lock = _write_lock(bind.engine if isinstance(bind, Connection) else bind)
+    lock.acquire()
+    session.info[_HELD_LOCK] = lock
+    try:
+        session.connection(execution_options={WRITE_OPTION: True})
+    except BaseException:
+        session.info.pop(_HELD_LOCK, None)
+        lock.release()
+        raise
+
+
+@event.listens_for(Session, "after_transaction_end")
+def _release_write_lock(session: Session, transaction: SessionTransaction) -> None:
+    if transaction.parent is None and _HELD_LOCK in session.info:
+        session.info.pop(_HELD_LOCK).release()
 
 
 class Database:

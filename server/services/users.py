@@ -23,6 +23,9 @@ def create_user(session: Session, username: str, password: str, role: Role) -> U
 
 def authenticate(session: Session, username: str, password: str) -> User | None:
     user = users_repo.by_username(session, username)
+    # End the read transaction first: argon2 is deliberately slow, and a pooled connection held
+    # through it starves the other requests under a burst of logins.
+    session.commit()
     if user is None or not user.active or not verify_password(user.password_hash, password):
         return None
     return user
