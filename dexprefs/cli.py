@@ -230,6 +230,50 @@ def demo() -> None:
 
 
 @app.command()
+def gold(
+    from_batch: Annotated[int, typer.Option(help="take source trajectories from this batch's pairs")],
+    pairs: Annotated[int, typer.Option(min=1, help="gold pairs to make")] = 5,
+    jitter: Annotated[float, typer.Option(min=0.0, help="joint noise std (rad)")] = 0.08,
+    labels_per_pair: Annotated[int | None, typer.Option(min=1)] = None,
+) -> None:
+    """Make a gold batch: trajectories against copies with joint jitter (the original is better)."""
+    from rich.progress import MofNCompleteColumn
+    from sqlalchemy import select
+
+    from server.artifacts import ArtifactStore
+    from server.db.models import Batch, Pair
+    from server.db.session import Database
+    from worker.gold import make_gold_batch
+
+    settings = _settings()
+    database = Database(settings)
+    try:
+        with database.session() as session:
+            if session.get(Batch, from_batch) is None:
+                raise fail(f"batch {from_batch} not found")
+            rows = session.execute(
+                select(Pair.trajectory_a_id, Pair.trajectory_b_id).where(Pair.batch_id == from_batch)
+            )
+            sources = list(dict.fromkeys(t for row in rows for t in row))[:pairs]
+        columns = (TextColumn("gold pairs"), BarColumn(), MofNCompleteColumn())
+        with Progress(*columns, console=console, transient=True) as progress:
+            bar = progress.add_task("gold", total=len(sources))
+            batch_id = make_gold_batch(
+                database,
+                ArtifactStore(settings.artifacts_dir),
+                sources,
+                labels_per_pair=labels_per_pair or settings.labels_per_pair,
+                std_rad=jitter,
+                progress=lambda done, total: progress.update(bar, completed=done),
+            )
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    finally:
+        database.dispose()
+    console.print(f"gold batch {batch_id}: {len(sources)} pairs")
+
+
+@app.command()
 def render(
     trajectory: Annotated[int | None, typer.Option(help="a stored trajectory id")] = None,
     npz: Annotated[

@@ -27,13 +27,15 @@ PAIRS_PER_TASK = 8
 
 DESCRIPTION = (
     "Demo data: {n} clips of scripted, randomly perturbed hand motions on {tasks} "
-    "(not trained policies; they do not solve the tasks), paired into a train batch of {pairs} pairs."
+    "(not trained policies; they do not solve the tasks), paired into a train batch of {pairs} pairs, "
+    "plus {gold} gold pairs (a clip against a copy of itself with shaking joints)."
 )
 
 
 def run(settings: Settings, console: Console, tasks: tuple[str, ...] = DEMO_TASKS) -> int:
     """Create the demo batch; returns its id."""
     import sim
+    from worker.gold import make_gold_batch
     from worker.rendering import render_stored_trajectory
 
     known = set(sim.list_tasks())
@@ -74,6 +76,9 @@ def run(settings: Settings, console: Console, tasks: tuple[str, ...] = DEMO_TASK
             batch = create_batch(
                 session, BatchCreate(purpose=BatchPurpose.train, pairs=pairs), settings.labels_per_pair, None
             )
+        # A few gold pairs (a clip against itself with shaking joints), so label quality shows too.
+        gold_sources = [task_ids[0] for task_ids in ids.values()]
+        make_gold_batch(db, store, gold_sources, labels_per_pair=settings.labels_per_pair)
     finally:
         db.dispose()
     console.print(

@@ -19,6 +19,7 @@ from server.api.routes import (
     pages,
     pairs,
     reports,
+    reward_models,
     trajectories,
     users,
 )
@@ -66,6 +67,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         labels.router,
         exports.router,
         reports.router,
+        reward_models.router,
         media.router,
         health.router,
         pages.router,

@@ -27,7 +27,10 @@ def create_db_engine(url: str, *, sqlite_synchronous: str = "NORMAL", pool_size:
     # One connection per request thread (anyio's pool has 40): SQLite connections are cheap, and a
     # request waiting on the write lock must not also wait for a pooled connection.
     engine = create_engine(
-        url, connect_args={"timeout": 30, "check_same_thread": False}, pool_size=pool_size * 2, max_overflow=pool_size
+        url,
+        connect_args={"timeout": 30, "check_same_thread": False},
+        pool_size=pool_size * 2,
+        max_overflow=pool_size,
     )
 
     @event.listens_for(engine, "connect")

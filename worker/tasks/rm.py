@@ -1,0 +1,24 @@
+"""Celery task of the ``train`` queue for the reward model."""
+
+from __future__ import annotations
+
+from server.artifacts import ArtifactStore
+from server.config import get_settings
+from server.db.session import Database
+from worker.celery_app import app
+from worker.jobs import tracked_job
+from worker.reward_models import train_reward_model_row
+
+
+@app.task(name="rm.train", acks_late=True)
+def train(reward_model_id: int, job_id: int | None = None) -> dict[str, object]:
+    """Train a reward model on all labels so far; resumes from its checkpoint when run again."""
+    settings = get_settings()
+    db = Database(settings)
+    try:
+        with tracked_job(db, "rm.train", reward_model_id, job_id=job_id) as job:
+            return train_reward_model_row(
+                db, ArtifactStore(settings.artifacts_dir), reward_model_id, progress=job.progress
+            )
+    finally:
+        db.dispose()

@@ -1,0 +1,81 @@
+"""The task-agnostic reward model r_HF (SPEC 2.5): windows, model, loss, trainer, ensemble, export."""
+
+from worker.training.rm.ensemble import (
+    EnsembleResult,
+    RewardEnsemble,
+    disagreement,
+    preference_probabilities,
+    train_ensemble,
+)
+from worker.training.rm.export import (
+    RMArtifact,
+    TrainedArtifact,
+    load_reward_model,
+    load_torchscript,
+    read_card,
+    save_reward_model,
+    train_and_save,
+)
+from worker.training.rm.loss import bradley_terry_loss, preference_probability
+from worker.training.rm.model import RewardModel, RewardModelConfig, StepRewardBuffer, step_rewards
+from worker.training.rm.trainer import (
+    ProgressFn,
+    RewardModelTrainer,
+    RMTrainConfig,
+    TrainResult,
+    evaluate,
+    prepare_data,
+    train_reward_model,
+    validation_mask,
+)
+from worker.training.rm.windows import (
+    WINDOW,
+    LabelledPair,
+    PreferencePair,
+    Trajectory,
+    WindowDataset,
+    build_window_dataset,
+    num_windows,
+    pair_windows,
+    to_preference,
+    to_preferences,
+)
+
+__all__ = [
+    "WINDOW",
+    "EnsembleResult",
+    "LabelledPair",
+    "PreferencePair",
+    "ProgressFn",
+    "RMArtifact",
+    "RMTrainConfig",
+    "RewardEnsemble",
+    "RewardModel",
+    "RewardModelConfig",
+    "RewardModelTrainer",
+    "StepRewardBuffer",
+    "TrainResult",
+    "TrainedArtifact",
+    "Trajectory",
+    "WindowDataset",
+    "bradley_terry_loss",
+    "build_window_dataset",
+    "disagreement",
+    "evaluate",
+    "load_reward_model",
+    "load_torchscript",
+    "num_windows",
+    "pair_windows",
+    "preference_probabilities",
+    "preference_probability",
+    "prepare_data",
+    "read_card",
+    "save_reward_model",
+    "step_rewards",
+    "to_preference",
+    "to_preferences",
+    "train_and_save",
+    "train_ensemble",
+    "train_reward_model",
+    "validation_mask",
+]
