@@ -36,6 +36,42 @@ def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
     return clean
 
 
+FINETUNE_KEYS = ("finetune", "reward_model_id")
+"""Policy config keys that describe the fine-tuning reward; every other key is a PPOConfig field."""
+
+
+def _reward_hook(db: Database, store: ArtifactStore, policy: Policy, num_envs: int, init_from: Path | None) -> Any:
+    """The reward transform of a fine-tuned policy (eq. rm_obj1 and the two baselines), or None."""
+    if "finetune" not in policy.config and "reward_model_id" not in policy.config:
+        return None
+    import sim
+    from server.db.models import RewardModel
+    from worker.training.finetune import FinetuneRewardConfig, PPORewardHook, make_reward_wrapper
+    from worker.training.ppo.checkpoints import load_agent
+    from worker.training.rm.export import load_reward_model
+
+    finetune = FinetuneRewardConfig(**policy.config.get("finetune", {}))
+    reward_model = None
+    if finetune.variant in ("rm", "kl_ablation"):
+        rm_id = policy.config.get("reward_model_id")
+        with db.session() as session:
+            row = session.get(RewardModel, rm_id) if rm_id is not None else None
+            if row is None or row.status != "ready" or not row.path:
+                raise RuntimeError(f"policy {policy.id} needs a ready reward model, got {rm_id!r}")
+            rm_path = row.path
+        reward_model = load_reward_model(store.path(rm_path))
+    probe = sim.make(policy.task, num_envs=1)
+    n_hands = probe.n_hands
+    probe.close()
+    wrapper = make_reward_wrapper(finetune, reward_model, n_envs=num_envs, n_hands=n_hands)
+    reference = None
+    if finetune.variant == "kl_ablation":
+        if init_from is None:
+            raise RuntimeError("kl_ablation needs a parent policy: its starting checkpoint is the reference")
+        reference = load_agent(init_from).numpy_log_prob
+    return PPORewardHook(wrapper, ref_log_prob_fn=reference)
+
+
 def policy_run_dir(store: ArtifactStore, policy_id: int) -> Path:
     return store.path(f"policies/{policy_id}")
 
@@ -72,7 +108,14 @@ def train_policy_row(
         if policy is None:
             raise ValueError(f"policy {policy_id} does not exist")
         session.expunge(policy)
-    config = config_for_task(policy.task, **{**policy.config, "seed": policy.seed})
+    overrides = {k: v for k, v in policy.config.items() if k not in FINETUNE_KEYS}
+    config = config_for_task(policy.task, **{**overrides, "seed": policy.seed})
+    init_from = None
+    if policy.parent_id is not None:
+        init_from = latest_checkpoint(policy_run_dir(store, policy.parent_id))
+        if init_from is None:
+            raise RuntimeError(f"parent policy {policy.parent_id} has no checkpoint to fine-tune from")
+    reward_transform = _reward_hook(db, store, policy, config.num_envs, init_from)
     finished = []
     for other in finished_policies(db, policy):
         last = latest_checkpoint(policy_run_dir(store, other))
@@ -115,6 +158,8 @@ def train_policy_row(
         config,
         policy_run_dir(store, policy_id),
         finished=finished,
+        reward_transform=reward_transform,
+        init_from=init_from,
         on_metrics=on_metrics,
         on_progress=progress,
         on_checkpoint=on_checkpoint,
