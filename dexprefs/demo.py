@@ -82,6 +82,8 @@ def run(settings: Settings, console: Console, tasks: tuple[str, ...] = DEMO_TASK
     finally:
         db.dispose()
     console.print(
-        DESCRIPTION.format(n=sum(map(len, ids.values())), tasks=", ".join(chosen), pairs=len(pairs))
+        DESCRIPTION.format(
+            n=sum(map(len, ids.values())), tasks=", ".join(chosen), pairs=len(pairs), gold=len(chosen)
+        )
     )
     return batch.id
