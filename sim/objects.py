@@ -1,0 +1,60 @@
+"""Task objects built from MJCF primitives: egg, pen, cube, and their visual-only goal markers.
+
+Sizes follow the OpenAI hand assets that Bi-DexHands loads (``egg.xml``: ellipsoid 0.03×0.03×0.04 m,
+density 500; ``pen.xml``: capsule radius 0.008, half-length 0.1) and the gymnasium-robotics block
+(0.05 m cube, density 567) for ShadowHand's ``cube_multicolor``; the fork's TwoCatchAbreast
+throws balls (``create_sphere(0.03)``, density 250).
+
+Goal markers are bodies with a free joint, ``gravcomp = 1`` and no collisions, so that their pose
+is part of ``qpos`` (a stored ``qpos`` reproduces the frame with the goal in it) while they never
+move or touch anything.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+
+OBJECT_KINDS = ("egg", "pen", "cube", "ball")
+
+
+@dataclass(frozen=True)
+class Shape:
+    """Primitive geometry of an object kind."""
+
+    type: mujoco.mjtGeom
+    size: tuple[float, float, float]
+    density: float
+    rgba: tuple[float, float, float, float]
+
+
+SHAPES: dict[str, Shape] = {
+    "egg": Shape(mujoco.mjtGeom.mjGEOM_ELLIPSOID, (0.03, 0.03, 0.04), 500.0, (0.95, 0.85, 0.6, 1.0)),
+    "pen": Shape(mujoco.mjtGeom.mjGEOM_CAPSULE, (0.008, 0.1, 0.0), 1000.0, (0.2, 0.45, 0.85, 1.0)),
+    "cube": Shape(mujoco.mjtGeom.mjGEOM_BOX, (0.025, 0.025, 0.025), 567.0, (0.85, 0.3, 0.25, 1.0)),
+    "ball": Shape(mujoco.mjtGeom.mjGEOM_SPHERE, (0.03, 0.0, 0.0), 250.0, (0.98, 0.6, 0.72, 1.0)),
+}
+
+
+def add_object(scene: mujoco.MjSpec, name: str, kind: str, pos: tuple[float, float, float]) -> None:
+    """A free rigid object ``name`` (its free joint is ``{name}:joint``)."""
+    shape = SHAPES[kind]
+    body = scene.worldbody.add_body(name=name, pos=list(pos))
+    body.add_freejoint(name=f"{name}:joint")
+    body.add_geom(
+        name=name, type=shape.type, size=list(shape.size), density=shape.density, rgba=list(shape.rgba),
+        condim=4, contype=1, conaffinity=1, friction=[1.0, 0.005, 0.0001],
+    )  # fmt: skip
+
+
+def add_goal(scene: mujoco.MjSpec, name: str, kind: str, pos: tuple[float, float, float]) -> None:
+    """A visual-only goal marker ``name`` shaped like ``kind`` (half transparent, never collides)."""
+    shape = SHAPES[kind]
+    body = scene.worldbody.add_body(name=name, pos=list(pos), gravcomp=1.0)
+    body.add_freejoint(name=f"{name}:joint")
+    r, g, b, _ = shape.rgba
+    body.add_geom(
+        name=name, type=shape.type, size=list(shape.size), mass=0.01, rgba=[r, g, b, 0.35],
+        contype=0, conaffinity=0, group=2,
+    )  # fmt: skip

@@ -1,0 +1,98 @@
+"""One walk over every registered task: reset, 100 random steps, shapes, finiteness, determinism, resets."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sim
+from sim.registry import TASKS
+
+EXPECTED_DIMS = {
+    "ShadowHand": (211, 20, 1),
+    "HandOver": (398, 40, 2),
+    "CatchUnderarm": (422, 52, 2),
+    "CatchOver2Underarm": (422, 52, 2),
+    "CatchAbreast": (422, 52, 2),
+    "TwoCatchUnderarm": (446, 52, 2),
+    "CatchUnderarmPen": (422, 52, 2),
+    "CatchAbreastPen": (422, 52, 2),
+    "TwoCatchAbreast": (446, 52, 2),
+}
+
+N_ENVS = 2
+N_STEPS = 100
+
+
+def test_registry_lists_the_first_tranche() -> None:
+    assert sim.list_tasks() == list(EXPECTED_DIMS)
+
+
+def _run(task: str, seed: int) -> dict[str, np.ndarray]:
+    env = sim.make(task, num_envs=N_ENVS, seed=seed)
+    try:
+        rng = np.random.default_rng(seed)
+        obs0 = env.reset()
+        out: dict[str, list[np.ndarray]] = {
+            "obs": [obs0],
+            "reward": [],
+            "done": [],
+            "truncated": [],
+            "success": [],
+        }
+        for _ in range(N_STEPS):
+            action = rng.uniform(-1.0, 1.0, (N_ENVS, env.act_dim)).astype(np.float32)
+            obs, reward, done, info = env.step(action)
+            assert obs.shape == (N_ENVS, env.obs_dim) and obs.dtype == np.float32
+            assert reward.shape == (N_ENVS,) and reward.dtype == np.float32
+            assert done.shape == (N_ENVS,) and done.dtype == np.bool_
+            assert (
+                info["joint_pos"].shape == (N_ENVS, env.n_hands, 24) and info["joint_pos"].dtype == np.float32
+            )
+            assert info["hand_actions"].shape == (N_ENVS, env.n_hands, 20)
+            assert info["qpos"].shape == (N_ENVS, env.model.nq) and info["qpos"].dtype == np.float64
+            assert info["qvel"].shape == (N_ENVS, env.model.nv)
+            assert info["success"].dtype == np.bool_ and info["truncated"].dtype == np.bool_
+            assert np.all(np.abs(info["joint_pos"]) <= 1.0)
+            assert np.all(np.abs(info["hand_actions"]) <= 1.0)
+            assert not info["unstable"].any()
+            assert np.all(np.isfinite(obs)) and np.all(np.abs(obs) <= 5.0)
+            assert np.all(np.isfinite(reward))
+            assert np.all(np.isfinite(info["qpos"])) and np.all(np.isfinite(info["qvel"]))
+            assert not np.any(info["truncated"] & ~done)
+            out["obs"].append(obs)
+            out["reward"].append(reward)
+            out["done"].append(done)
+            out["truncated"].append(info["truncated"])
+            out["success"].append(info["success"])
+        return {k: np.stack(v) for k, v in out.items()}
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+def test_every_task(task: str) -> None:
+    obs_dim, act_dim, n_hands = EXPECTED_DIMS[task]
+    env = sim.make(task, num_envs=N_ENVS, seed=0)
+    assert (env.obs_dim, env.act_dim, env.n_hands) == (obs_dim, act_dim, n_hands)
+    assert env.task_name == task and env.num_envs == N_ENVS
+    assert env.episode_length == TASKS[task]().config.episode_length
+    env.close()
+
+    a = _run(task, seed=5)
+    b = _run(task, seed=5)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=f"{task}: {key} differs under the same seed")
+    c = _run(task, seed=6)
+    assert not np.array_equal(a["obs"][0], c["obs"][0]), "another seed must give another start"
+
+    # Resets trigger within 100 random steps for every task but ShadowHand (EL 600, a cube that
+    # stays in the palm); ShadowHand's fall reset is tested in test_success.py.
+    if task != "ShadowHand":
+        assert a["done"].any(), f"{task}: no reset in {N_STEPS} random steps"
+    # A done env's next observation is the first of a new episode: hand 0's last-action block is zero.
+    per_hand = {20: 211, 40: 187, 52: 199}[act_dim]
+    n_act = act_dim // n_hands
+    for t, i in np.argwhere(a["done"]):
+        assert np.all(a["obs"][t + 1, i, per_hand - n_act : per_hand] == 0.0)
+        assert np.any(a["obs"][t, i, per_hand - n_act : per_hand] != 0.0)
