@@ -1,0 +1,436 @@
+"""Camera presets and render settings for the hand scenes.
+
+A clip is judged by a person who must see every finger of both hands and the object, so the default
+camera is *fitted*: it looks at the bounding sphere of the moving geoms (fingers, palms, objects; not the
+floor, the table or other geoms welded to the world) and backs off until that sphere fills the view
+with a margin.  A task preset only fixes the viewing direction (azimuth, elevation) and, if wanted, the
+distance or look-at point; what is left unset is fitted.  With ``fit="first"`` (the default) the camera
+is fitted to the first stored frame (the reset pose), so every clip of a task gets nearly the same view,
+which matters when two clips play side by side; ``fit="trajectory"`` fits the union over the clip
+(objects that fly far away stay in view, at the price of a smaller picture); ``fit="model"`` uses the
+model's ``qpos0`` only (identical framing for every clip of the task).
+
+Nothing here creates a GL context: this module is safe to import anywhere.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+__all__ = [
+    "CameraPreset",
+    "DEFAULT_PRESET",
+    "FitMode",
+    "FittedCamera",
+    "RenderConfig",
+    "TASK_PRESETS",
+    "camera_for_task",
+    "fit_camera",
+    "moving_geoms",
+    "rest_pose",
+]
+
+FitMode = Literal["first", "trajectory", "model"]
+Overlay = Literal["none", "counter", "bar", "both"]
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Resolution, quality and lighting of a rendered frame.
+
+    Costs measured on this 2-core machine (Mesa llvmpipe, two Shadow Hands + egg, 640x480):
+
+    * ``msaa_samples=0`` (default): ~75 fps. ``4``: ~40 fps (4x multisampling halves throughput on the
+      CPU rasteriser; edges are smoother).
+    * ``shadows=True``: costs only when the scene has lights with ``castshadow``; the issue measured
+      17 fps at ``shadow_size=1024`` and 8 fps at 4096 (vs 76 fps without).  Off by default.
+    * ``reflections=True``: re-renders the scene mirrored for every reflective plane/box; off by default.
+
+    ``width`` and ``height`` must be even (yuv420p video).  Sizes above the model's offscreen buffer are
+    handled by the renderer (it enlarges the buffer on its private copy of the model).
+    """
+
+    width: int = 640
+    height: int = 480
+    msaa_samples: int = 0
+    shadows: bool = False
+    shadow_size: int = 1024
+    reflections: bool = False
+    skybox: bool = True
+    fovy: float | None = None  # vertical field of view in degrees for the free camera; None = model's
+    headlight_ambient: tuple[float, float, float] = (0.35, 0.35, 0.35)
+    headlight_diffuse: tuple[float, float, float] = (0.55, 0.55, 0.55)
+    headlight_specular: tuple[float, float, float] = (0.2, 0.2, 0.2)
+    model_lights: bool = True  # keep the lights defined in the MJCF
+    show_tendons: bool = False
+    overlay: Overlay = "none"  # frame counter and/or progress bar drawn in a corner (cheap: GL text)
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0 or self.width % 2 or self.height % 2:
+            raise ValueError(f"width and height must be positive and even, got {self.width}x{self.height}")
+        if self.msaa_samples < 0:
+            raise ValueError("msaa_samples must be >= 0")
+        if self.overlay not in ("none", "counter", "bar", "both"):
+            raise ValueError(f"overlay must be none, counter, bar or both, got {self.overlay!r}")
+
+
+@dataclass(frozen=True)
+class CameraPreset:
+    """A free camera.  Unset fields (None) are fitted from the scene (see module docstring).
+
+    ``azimuth``/``elevation`` are MuJoCo's free-camera angles in degrees (elevation < 0 looks down).
+    ``azimuth=None`` looks perpendicular to the main horizontal axis of the moving geoms, which for two
+    hands facing each other is the side view that shows both.
+    """
+
+    azimuth: float | None = None
+    elevation: float = -25.0
+    azimuth_offset: float = 0.0  # added to the azimuth (turns an auto side view into an oblique one)
+    distance: float | None = None
+    lookat: tuple[float, float, float] | None = None
+    margin: float = 1.08  # >1 leaves room around the fitted bounding sphere
+    fit: FitMode = "first"
+    zoom: float = 1.0  # multiplies the fitted distance; < 1 moves closer
+
+    def __post_init__(self) -> None:
+        if self.fit not in ("first", "trajectory", "model"):
+            raise ValueError(f"fit must be first, trajectory or model, got {self.fit!r}")
+        if self.margin <= 0 or self.zoom <= 0:
+            raise ValueError("margin and zoom must be > 0")
+
+
+@dataclass(frozen=True)
+class FittedCamera:
+    """The resolved camera of a clip (all numbers, recorded in ``ClipInfo``)."""
+
+    lookat: tuple[float, float, float]
+    distance: float
+    azimuth: float
+    elevation: float
+    fit_radius: float = 0.0
+    fit_center: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0))
+
+    def to_mjv(self) -> mujoco.MjvCamera:
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = self.lookat
+        cam.distance = self.distance
+        cam.azimuth = self.azimuth
+        cam.elevation = self.elevation
+        return cam
+
+
+DEFAULT_PRESET = CameraPreset()
+
+# Per-task viewing directions.  Keys are task ids as ``sim.list_tasks()`` spells them (lower-case match).
+# The scenes put the two hands facing each other; the side view (auto azimuth) shows both palms and the
+# object between them.  Tasks whose object sits on a table below the hands look down more steeply.
+TASK_PRESETS: dict[str, CameraPreset] = {}
+
+
+def _register_defaults() -> None:
+    # hands facing each other along one axis (object passed or thrown between them): a raised oblique
+    # view makes the 0.5-1 m gap shorter on screen, so the hands are drawn larger than from the side
+    facing = CameraPreset(elevation=-35.0, azimuth_offset=30.0, margin=1.05)
+    # hands side by side, fingers pointing the same way: from the fingertip side, looking down
+    abreast = CameraPreset(elevation=-45.0, margin=1.05)
+    single = CameraPreset(elevation=-45.0, azimuth_offset=90.0, margin=1.05)  # fingertips towards us
+    table = CameraPreset(elevation=-40.0, margin=1.05)
+    side = CameraPreset(elevation=-30.0, margin=1.05)
+    groups: list[tuple[CameraPreset, tuple[str, ...]]] = [
+        (
+            facing,
+            (
+                "HandOver",
+                "CatchUnderarm",
+                "CatchOver2Underarm",
+                "TwoCatchUnderarm",
+                "CatchUnderarmPen",
+                "LiftUnderarm",
+            ),
+        ),
+        (abreast, ("CatchAbreast", "CatchAbreastPen", "TwoCatchAbreast")),
+        (single, ("ShadowHand", "ReOrientation")),
+        (
+            table,
+            ("PushBlock", "BlockStack", "GraspAndPlace", "GraspAndPlaceEgg", "Switch", "Kettle", "SwingCup"),
+        ),
+        (
+            side,
+            (
+                "Pen",
+                "BottleCap",
+                "Scissors",
+                "DoorOpenInward",
+                "DoorOpenOutward",
+                "DoorCloseInward",
+                "DoorCloseOutward",
+            ),
+        ),
+    ]
+    for preset, names in groups:
+        for name in names:
+            TASK_PRESETS[name] = preset
+            TASK_PRESETS["ShadowHand" + name] = preset
+
+
+_register_defaults()
+
+
+def _norm_task(task: str) -> str:
+    return "".join(ch for ch in task.lower() if ch.isalnum())
+
+
+def camera_for_task(task: str | None, overrides: Mapping[str, CameraPreset] | None = None) -> CameraPreset:
+    """The preset of ``task`` (case, ``-`` and ``_`` ignored; a ``-v0`` style suffix is ignored too);
+    the fitted default for an unknown task, so every registered task gets a view that shows the hands."""
+    if task is None:
+        return DEFAULT_PRESET
+    table = {_norm_task(k): v for k, v in {**TASK_PRESETS, **(overrides or {})}.items()}
+    key = _norm_task(task)
+    if key in table:
+        return table[key]
+    base = key.rstrip("0123456789")
+    if base.endswith("v") and base[:-1] in table:
+        return table[base[:-1]]
+    return DEFAULT_PRESET
+
+
+def moving_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Ids of the visible geoms that can move: not welded to the world body (or on a mocap body),
+    visual groups 0-2, not fully transparent, not planes/heightfields.  These are what must stay in view."""
+    ids: list[int] = []
+    for g in range(model.ngeom):
+        body = int(model.geom_bodyid[g])
+        if int(model.body_weldid[body]) == 0 and int(model.body_mocapid[body]) < 0:
+            continue
+        if int(model.geom_group[g]) > 2:
+            continue
+        if int(model.geom_type[g]) in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD):
+            continue
+        mat = int(model.geom_matid[g])
+        alpha = float(model.mat_rgba[mat, 3]) if mat >= 0 else float(model.geom_rgba[g, 3])
+        if alpha <= 0.0:
+            continue
+        ids.append(g)
+    return np.asarray(ids, dtype=np.int64)
+
+
+def rest_pose(model: mujoco.MjModel) -> np.ndarray:
+    """The model's own initial pose: keyframe 0 if the MJCF has keyframes, else ``qpos0``."""
+    if model.nkey:
+        return np.array(model.key_qpos[0], dtype=np.float64)
+    return np.array(model.qpos0, dtype=np.float64)
+
+
+_SIGNS = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+
+
+def _geom_spheres(
+    model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points and radii that bound the geoms: the 8 corners of each geom's local bounding box
+    (``geom_aabb``, radius 0), or its bounding sphere (``geom_rbound``) when it has no box."""
+    aabb = np.asarray(model.geom_aabb[geoms], dtype=np.float64)  # [G, 6]: centre, half sizes
+    pos = np.asarray(data.geom_xpos[geoms], dtype=np.float64)
+    mat = np.asarray(data.geom_xmat[geoms], dtype=np.float64).reshape(-1, 3, 3)
+    has_box = np.all(aabb[:, 3:] > 0, axis=1)
+    local = aabb[:, None, :3] + _SIGNS[None] * aabb[:, None, 3:]  # [G, 8, 3]
+    corners = pos[:, None, :] + np.einsum("gij,gkj->gki", mat, local)
+    pts = [corners[has_box].reshape(-1, 3), pos[~has_box]]
+    rb = np.asarray(model.geom_rbound[geoms], dtype=np.float64)[~has_box]
+    rb[rb <= 0] = 0.01
+    radii = np.concatenate([np.zeros(int(has_box.sum()) * 8), rb])
+    return np.concatenate(pts), radii
+
+
+def _apply_pose(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    qpos: np.ndarray,
+    mocap_pos: np.ndarray | None,
+    mocap_quat: np.ndarray | None,
+) -> None:
+    data.qpos[:] = qpos
+    if mocap_pos is not None and model.nmocap:
+        data.mocap_pos[:] = mocap_pos
+    if mocap_quat is not None and model.nmocap:
+        data.mocap_quat[:] = mocap_quat
+    mujoco.mj_kinematics(model, data)
+
+
+def fit_camera(
+    model: mujoco.MjModel,
+    preset: CameraPreset = DEFAULT_PRESET,
+    qpos: np.ndarray | None = None,
+    *,
+    aspect: float = 4.0 / 3.0,
+    fovy: float | None = None,
+    mocap_pos: np.ndarray | None = None,
+    mocap_quat: np.ndarray | None = None,
+    max_samples: int = 32,
+) -> FittedCamera:
+    """Resolve ``preset`` into concrete numbers for ``model``.
+
+    ``qpos`` is ``[nq]`` or ``[H, nq]`` (the stored sequence); which frames are fitted follows
+    ``preset.fit``.  ``fovy`` defaults to the model's ``vis.global_.fovy``.  Deterministic.
+    """
+    data = mujoco.MjData(model)
+    poses: list[tuple[np.ndarray, np.ndarray | None, np.ndarray | None]] = []
+    seq = None if qpos is None else np.atleast_2d(np.asarray(qpos, dtype=np.float64))
+    if seq is not None and seq.shape[1] != model.nq:
+        raise ValueError(f"qpos has {seq.shape[1]} columns, model nq is {model.nq}")
+    mp = None if mocap_pos is None else np.asarray(mocap_pos, dtype=np.float64)
+    mq = None if mocap_quat is None else np.asarray(mocap_quat, dtype=np.float64)
+
+    def _at(arr: np.ndarray | None, i: int) -> np.ndarray | None:
+        if arr is None:
+            return None
+        return arr[i] if arr.ndim == 3 else arr
+
+    if preset.fit == "model" or seq is None or len(seq) == 0:
+        key = model.nkey > 0
+        poses.append(
+            (
+                rest_pose(model),
+                np.array(model.key_mpos[0]).reshape(-1, 3) if key and model.nmocap else None,
+                np.array(model.key_mquat[0]).reshape(-1, 4) if key and model.nmocap else None,
+            )
+        )
+    elif preset.fit == "first":
+        poses.append((seq[0], _at(mp, 0), _at(mq, 0)))
+    else:
+        idx = np.unique(np.linspace(0, len(seq) - 1, num=min(max_samples, len(seq))).round().astype(int))
+        poses.extend((seq[i], _at(mp, int(i)), _at(mq, int(i))) for i in idx)
+
+    geoms = moving_geoms(model)
+    all_c: list[np.ndarray] = []
+    all_r: list[np.ndarray] = []
+    for q, p, r in poses:
+        _apply_pose(model, data, q, p, r)
+        if len(geoms):
+            c, rad = _geom_spheres(model, data, geoms)
+        else:  # a static scene: fall back to MuJoCo's own statistics
+            c = np.array([model.stat.center], dtype=np.float64)
+            rad = np.array([max(float(model.stat.extent) * 0.5, 1e-3)])
+        all_c.append(c)
+        all_r.append(rad)
+    centers = np.concatenate(all_c)
+    radii = np.concatenate(all_r)
+    lo = (centers - radii[:, None]).min(axis=0)
+    hi = (centers + radii[:, None]).max(axis=0)
+    center = 0.5 * (lo + hi)
+    # tight bounding sphere of the spheres around the box centre
+    radius = float(np.max(np.linalg.norm(centers - center, axis=1) + radii))
+
+    if preset.azimuth is not None:
+        azimuth = float(preset.azimuth)
+    else:
+        # the direction comes from the hands alone (articulated trees), in the first pose: objects
+        # and goal markers are placed at random on reset, hands are not, so every clip of a task
+        # is seen from the same side
+        _apply_pose(model, data, *poses[0])
+        hands = geoms[np.isin(model.body_rootid[model.geom_bodyid[geoms]], _hand_roots(model))]
+        pts = _geom_spheres(model, data, hands)[0] if len(hands) else centers
+        azimuth = _auto_azimuth(pts[:, :2], np.ones(len(pts)))
+        # of the two side views, take the one the fingers point towards (palms and fingertips in view,
+        # not the backs of the forearms); undecided when the hands point at each other
+        reach = _reach_direction(model, data)
+        view = np.array([math.cos(math.radians(azimuth)), math.sin(math.radians(azimuth))])
+        if float(view @ reach) > 0.05:
+            azimuth = azimuth - 180.0 if azimuth > 0 else azimuth + 180.0
+    azimuth = float((azimuth + preset.azimuth_offset + 180.0) % 360.0 - 180.0)
+    elevation = float(preset.elevation)
+    fy = math.radians(fovy if fovy is not None else float(model.vis.global_.fovy))
+    ty = math.tan(fy / 2.0) / preset.margin
+    tx = math.tan(fy / 2.0) * aspect / preset.margin
+    fwd, up, right = _camera_axes(azimuth, elevation)
+    if preset.lookat is not None:
+        look = np.asarray(preset.lookat, dtype=np.float64)
+    else:
+        # centre the projected extents of the spheres in the picture (not the 3-D box centre): an
+        # elongated arrangement (two hands side by side) then fills the wide axis of the frame
+        rel = centers - center
+        x, y = rel @ right, rel @ up
+        xc = 0.5 * (np.max(x + radii) + np.min(x - radii))
+        yc = 0.5 * (np.max(y + radii) + np.min(y - radii))
+        look = center + xc * right + yc * up
+    lookat = (float(look[0]), float(look[1]), float(look[2]))
+    if preset.distance is not None:
+        distance = float(preset.distance)
+    else:
+        rel = centers - look
+        x, y, z = np.abs(rel @ right), np.abs(rel @ up), rel @ fwd
+        # a sphere at depth D + z fits when |x| + r <= tan(half fov) * (D + z - r), per image axis
+        need = np.maximum((x + radii) / tx, (y + radii) / ty) + radii - z
+        distance = float(np.max(need)) * preset.zoom
+        distance = max(distance, 4.0 * float(model.vis.map.znear) * float(model.stat.extent))
+    return FittedCamera(
+        lookat=(lookat[0], lookat[1], lookat[2]),
+        distance=distance,
+        azimuth=azimuth,
+        elevation=elevation,
+        fit_radius=radius,
+        fit_center=(float(center[0]), float(center[1]), float(center[2])),
+    )
+
+
+def _hand_roots(model: mujoco.MjModel) -> np.ndarray:
+    """Root bodies of the articulated trees with at least 6 bodies (hands; objects are smaller)."""
+    roots = np.asarray(model.body_rootid)[1:]
+    ids, counts = np.unique(roots, return_counts=True)
+    return ids[counts >= 6]
+
+
+def _reach_direction(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """Sum over articulated trees (hands) of (mean leaf body position - root body position), x-y only."""
+    parents = np.asarray(model.body_parentid)
+    has_child = np.zeros(model.nbody, dtype=bool)
+    has_child[parents[1:]] = True
+    roots = np.asarray(model.body_rootid)
+    total = np.zeros(2)
+    for root in _hand_roots(model):
+        members = np.nonzero(roots == root)[0]
+        leaves = members[~has_child[members]]
+        total += (data.xpos[leaves].mean(axis=0) - data.xpos[root])[:2]
+    return total
+
+
+def _camera_axes(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Forward, up and right unit vectors of MuJoCo's free camera (degrees in, as ``MjvCamera``)."""
+    az, el = math.radians(azimuth), math.radians(elevation)
+    fwd = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    up = np.array([-math.sin(el) * math.cos(az), -math.sin(el) * math.sin(az), math.cos(el)])
+    return fwd, up, np.cross(fwd, up)
+
+
+def _auto_azimuth(xy: np.ndarray, weights: np.ndarray) -> float:
+    """Azimuth (degrees) of a camera that looks perpendicular to the main horizontal axis of ``xy``."""
+    if len(xy) < 2:
+        return 90.0
+    w = weights / weights.sum()
+    mean = (xy * w[:, None]).sum(axis=0)
+    d = xy - mean
+    cov = (d * w[:, None]).T @ d
+    evals, evecs = np.linalg.eigh(cov)
+    if evals[-1] <= 1e-12 or evals[-1] < 1.05 * evals[0]:
+        return 90.0  # no dominant axis
+    axis = evecs[:, -1]
+    # sign convention so the result does not flip with tiny pose changes: the larger component is > 0
+    k = int(np.argmax(np.abs(axis)))
+    if axis[k] < 0:
+        axis = -axis
+    view_deg = math.degrees(math.atan2(axis[1], axis[0])) + 90.0
+    # MuJoCo's free camera looks along (cos az, sin az) in the horizontal plane
+    return float((view_deg + 180.0) % 360.0 - 180.0)
+
+
+def with_overrides(preset: CameraPreset, **kw: object) -> CameraPreset:
+    """``dataclasses.replace`` for presets (kept for symmetry with ``RenderConfig``)."""
+    return replace(preset, **kw)  # type: ignore[arg-type]
