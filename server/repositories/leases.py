@@ -53,6 +53,9 @@ def candidate_pairs(
         # Both keys descending so that one backward scan of ix_pair_queue serves the query.
         .order_by(Pair.labels_missing.desc(), Pair.id.desc())
         .limit(limit)
+        # PostgreSQL: concurrent labelers skip each other's candidates instead of queueing on
+        # (and deadlocking over) the same lease rows; SQLite has one writer and ignores this.
+        .with_for_update(skip_locked=True, of=Pair)
     )
     return [(row[0], row[1]) for row in session.execute(query)]
 

@@ -4,16 +4,19 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from server.db.models import Role, User
+from server.db.session import begin_write
 from server.repositories import users as users_repo
 from server.security import hash_password, verify_password
 from server.services.errors import Conflict
 
 
 def create_user(session: Session, username: str, password: str, role: Role) -> User:
+    password_hash = hash_password(password)  # slow on purpose: before the write lock, not under it
+    begin_write(session)
     if users_repo.by_username(session, username) is not None:
         raise Conflict(f"user {username!r} already exists")
     try:
-        user = users_repo.add(session, username, hash_password(password), role)
+        user = users_repo.add(session, username, password_hash, role)
         session.commit()
     except IntegrityError:
         session.rollback()

@@ -70,15 +70,14 @@ def test_repeat_comes_back_only_to_the_same_labeler_with_sides_swapped(repeating
 def test_self_consistency_counts_repeats_answered_the_same(repeating, make_batch, make_user, admin, db):
     make_batch(n_pairs=2)
     ana = make_user("labeler")
-    answered = {}
-    for _ in range(4):
+    with db.session() as session:
+        first_original = min(session.scalars(select(Pair.id)))
+    for _ in range(4):  # two originals and their two repeats, in whatever order the queue serves them
         shown = repeating.get("/api/v1/pairs/next", headers=ana.headers).json()
         with db.session() as session:
             pair = session.get(Pair, shown["pair_id"])
-            original = pair.repeat_of_id
-        # Originals: prefer a. Repeats: prefer a again for the first original, b for the second.
-        prefer_a = original is None or original == min(answered)
-        answered.setdefault(shown["pair_id"], True)
+        # Prefer a on both originals; on repeats, again a for the first original, b for the other.
+        prefer_a = pair.repeat_of_id in (None, first_original)
         target = pair.trajectory_a_id if prefer_a else pair.trajectory_b_id
         choice = "left" if shown["left"]["trajectory_id"] == target else "right"
         body = {
