@@ -15,11 +15,14 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TransferSpeedColumn
 
+from dexprefs.iterations_cli import app as iteration_app
+
 app = typer.Typer(
     help="DexPrefs: human preferences for human-like dexterous robot hands.", no_args_is_help=True
 )
 user_app = typer.Typer(help="Accounts.", no_args_is_help=True)
 app.add_typer(user_app, name="user")
+app.add_typer(iteration_app, name="iteration")
 console = Console(stderr=True)
 
 

@@ -22,7 +22,13 @@ def make_celery() -> Celery:
         worker_prefetch_multiplier=1,
         broker_connection_retry_on_startup=True,
         task_track_started=True,
-        imports=("worker.tasks.system", "worker.tasks.sim", "worker.tasks.ppo", "worker.tasks.rm"),
+        imports=(
+            "worker.tasks.system",
+            "worker.tasks.sim",
+            "worker.tasks.ppo",
+            "worker.tasks.rm",
+            "worker.tasks.iteration",
+        ),
     )
     return app
 

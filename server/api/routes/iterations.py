@@ -1,0 +1,64 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Request, status
+from fastapi.responses import HTMLResponse, RedirectResponse
+
+from server.api.deps import AdminDep, OptionalUser, SessionDep, SettingsDep
+from server.api.routes.pages import TEMPLATES
+from server.db.models import Role
+from server.schemas.iterations import (
+    PHASES,
+    IterationCreate,
+    IterationCreated,
+    IterationDetail,
+    IterationsPublic,
+)
+from server.services import iterations as service
+
+PREFIX = "/api/v1/iterations"
+router = APIRouter(tags=["iterations"])
+"""The iteration API and the ``/admin`` dashboard page that shows it."""
+
+
+@router.post(PREFIX, response_model=IterationCreated, status_code=status.HTTP_202_ACCEPTED)
+def start_iteration(body: IterationCreate, session: SessionDep, settings: SettingsDep, _admin: AdminDep):
+    """Start an iteration; the workers take it through its phases."""
+    return IterationCreated(id=service.create_iteration(session, settings, body).id)
+
+
+@router.get(PREFIX, response_model=IterationsPublic)
+def list_iterations(session: SessionDep, _admin: AdminDep):
+    data = service.listed(session)
+    return IterationsPublic(data=data, count=len(data))
+
+
+@router.get(PREFIX + "/{iteration_id}", response_model=IterationDetail)
+def get_iteration(iteration_id: int, session: SessionDep, _admin: AdminDep):
+    """Phase, progress per phase (current / total), and every job with its status and error."""
+    return service.detail(session, iteration_id)
+
+
+@router.post(PREFIX + "/{iteration_id}/cancel", response_model=IterationDetail)
+def cancel_iteration(iteration_id: int, session: SessionDep, _admin: AdminDep):
+    service.cancel(session, iteration_id)
+    return service.detail(session, iteration_id)
+
+
+@router.post(
+    PREFIX + "/{iteration_id}/advance", response_model=IterationDetail, status_code=status.HTTP_202_ACCEPTED
+)
+def advance_iteration(iteration_id: int, session: SessionDep, settings: SettingsDep, _admin: AdminDep):
+    """End labeling early: the reward model trains on the labels that are in."""
+    service.advance(session, settings, iteration_id)
+    return service.detail(session, iteration_id)
+
+
+@router.get("/admin", response_class=HTMLResponse, include_in_schema=False)
+def admin_page(request: Request, user: OptionalUser, session: SessionDep):
+    if user is None:
+        return RedirectResponse("/login?next=/admin", status_code=status.HTTP_303_SEE_OTHER)
+    if user.role != Role.admin:
+        return HTMLResponse("<h1>403</h1><p>Admins only.</p>", status_code=status.HTTP_403_FORBIDDEN)
+    return TEMPLATES.TemplateResponse(
+        request, "admin.html", {"user": user, "iterations": service.listed(session), "phases": PHASES[:-1]}
+    )

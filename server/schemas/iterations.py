@@ -1,0 +1,151 @@
+"""Request and response models of the iteration API (SPEC 2, 4.5).
+
+The API process never imports the worker, so the names of the worker's config fields are listed
+here; ``tests/server/test_iterations.py`` checks them against the worker's dataclasses.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+
+PPO_FIELDS = frozenset(
+    {
+        "num_envs", "total_iterations", "device", "rollout_steps", "gamma", "gae_lambda",
+        "bootstrap_truncated", "num_epochs", "num_minibatches", "clip_range", "clip_value_loss",
+        "value_loss_coef", "entropy_coef", "max_grad_norm", "normalize_advantages", "learning_rate",
+        "adaptive_lr", "desired_kl", "lr_min", "lr_max", "actor_hidden", "critic_hidden",
+        "init_noise_std", "obs_clip", "normalize_obs", "variant", "zeta", "xi", "diversity_delta",
+        "checkpoint_every", "eval_episodes", "eval_deterministic", "keep_success_threshold",
+    }
+)  # fmt: skip
+"""PPOConfig fields an iteration may override (``task`` and ``seed`` are set per policy)."""
+
+RM_FIELDS = frozenset(
+    {
+        "window", "lr", "batch_size", "lr_step_size", "lr_gamma", "max_steps", "not_sure",
+        "val_fraction", "split_salt", "early_stopping", "eval_every", "patience", "min_delta",
+        "eval_batch_size", "progress_every", "checkpoint_every", "seed", "device", "ensemble_size",
+    }
+)  # fmt: skip
+"""RMTrainConfig fields, plus ``ensemble_size``."""
+
+FINETUNE_FIELDS = frozenset(
+    {"variant", "alpha", "adaptive_c", "c_decay", "beta", "c5", "c6", "task_reward_scale"}
+)
+"""FinetuneRewardConfig fields."""
+
+ALLOWED = {"ppo": PPO_FIELDS, "finetune_ppo": PPO_FIELDS, "finetune": FINETUNE_FIELDS, "rm": RM_FIELDS}
+
+PHASES = ("training_policies", "collecting", "rendering", "labeling", "training_rm", "done")
+Phase = Literal["training_policies", "collecting", "rendering", "labeling", "training_rm", "done"]
+Status = Literal["created", "running", "done", "failed", "cancelled"]
+
+
+def _check_keys(name: str, values: dict[str, Any], allowed: frozenset[str]) -> dict[str, Any]:
+    unknown = sorted(set(values) - allowed)
+    if unknown:
+        raise ValueError(
+            f"{name}: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}"
+        )
+    return values
+
+
+class IterationCreate(BaseModel):
+    """One iteration of the loop. A later iteration (``parent_id``, or by default the latest done
+    iteration) fine-tunes its parent's policies with the parent's reward model."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    tasks: list[str] = Field(min_length=1, max_length=64)
+    """Task names (``sim.list_tasks()``)."""
+    seeds_per_task: int = Field(default=2, ge=2, le=64)
+    """Policies per task; at least 2, because a pair shows trajectories of different policies."""
+    ppo: dict[str, Any] = Field(default_factory=dict)
+    """PPOConfig overrides for every policy (budgets, checkpoint interval and keep threshold)."""
+    finetune_ppo: dict[str, Any] = Field(default_factory=dict)
+    """Further PPOConfig overrides for fine-tuning (a later iteration), e.g. its own budget."""
+    finetune: dict[str, Any] = Field(default_factory=dict)
+    """FinetuneRewardConfig of a later iteration (variant, alpha, ...)."""
+    rollouts_per_checkpoint: int = Field(default=5, ge=1, le=100)
+    pairs_per_batch: int = Field(default=100, ge=1, le=100_000)
+    """Pairs in the iteration's train batch, spread over the tasks."""
+    labels_per_pair: int = Field(default=1, ge=1, le=50)
+    rm: dict[str, Any] = Field(default_factory=dict)
+    """RMTrainConfig of the iteration's reward model (plus ``ensemble_size``)."""
+    parent_id: int | None = None
+    """The iteration to continue; the latest done iteration when left out."""
+    from_scratch: bool = False
+    """Train new policies from scratch even when a done iteration exists."""
+    max_attempts: int = Field(default=3, ge=1, le=20)
+    """Tries per job (a failure or a stopped heartbeat) before the iteration fails."""
+
+    @field_validator("tasks")
+    @classmethod
+    def _distinct_tasks(cls, tasks: list[str]) -> list[str]:
+        if len(set(tasks)) != len(tasks):
+            raise ValueError("tasks: each task at most once")
+        return tasks
+
+    @field_validator("ppo", "finetune_ppo", "finetune", "rm")
+    @classmethod
+    def _known_fields(cls, values: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        return _check_keys(info.field_name or "", values, ALLOWED[info.field_name or ""])
+
+    @model_validator(mode="after")
+    def _one_parent(self) -> IterationCreate:
+        if self.from_scratch and self.parent_id is not None:
+            raise ValueError("from_scratch and parent_id exclude each other")
+        return self
+
+
+class IterationCreated(BaseModel):
+    id: int
+
+
+class PhaseProgress(BaseModel):
+    phase: Phase
+    current: int
+    total: int
+    state: Literal["pending", "active", "done"]
+
+
+class JobPublic(BaseModel):
+    id: int
+    kind: str
+    target_id: int | None
+    status: str
+    current: int
+    total: int | None
+    message: str | None
+    error: str | None
+    attempts: int
+    heartbeat_at: datetime | None
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class IterationPublic(BaseModel):
+    id: int
+    index: int
+    parent_id: int | None
+    status: Status | str
+    phase: Phase | None
+    error: str | None
+    config: dict[str, Any]
+    progress: list[PhaseProgress]
+    created_at: datetime
+    updated_at: datetime
+
+
+class IterationDetail(IterationPublic):
+    jobs: list[JobPublic]
+    batch_id: int | None
+    reward_model_id: int | None
+
+
+class IterationsPublic(BaseModel):
+    data: list[IterationPublic]
+    count: int

@@ -1,0 +1,205 @@
+"""Iterations over REST: launch, read progress, cancel, cut labeling short.
+
+The phases themselves are moved by the orchestrator in the workers (``worker/orchestrator.py``);
+this side writes the row that asks for an iteration and reads the rows that tell how far it got.
+"""
+
+from __future__ import annotations
+
+from sqlalchemy import update
+from sqlalchemy.orm import Session
+
+from server.config import Settings
+from server.db.base import utcnow
+from server.db.models import Iteration, Job, JobStatus
+from server.db.session import begin_write
+from server.jobs import enqueue_after_commit
+from server.repositories import iterations as repo
+from server.schemas.iterations import (
+    PHASES,
+    IterationCreate,
+    IterationDetail,
+    IterationPublic,
+    JobPublic,
+    PhaseProgress,
+)
+from server.services.errors import Conflict, Invalid, NotFound
+
+ADVANCE_TASK = "iteration.advance"
+PHASE_JOB_KIND = {
+    "training_policies": "ppo.train_policy",
+    "collecting": "iteration.collect",
+    "rendering": "sim.render_trajectory",
+    "training_rm": "rm.train",
+}
+
+
+def create_iteration(session: Session, settings: Settings, body: IterationCreate) -> Iteration:
+    """Store the iteration (status ``created``) and ask the orchestrator to start it."""
+    begin_write(session)
+    parent = None
+    if body.parent_id is not None:
+        parent = repo.by_id(session, body.parent_id)
+        if parent is None:
+            raise Invalid(f"parent_id: iteration {body.parent_id} does not exist")
+    elif not body.from_scratch:
+        parent = repo.latest_done(session)
+    if parent is not None:
+        if parent.status != "done":
+            raise Invalid(f"parent_id: iteration {parent.id} is {parent.status}, not done")
+        missing = sorted(set(body.tasks) - set(parent.config.get("tasks", [])))
+        if missing:
+            raise Invalid(
+                f"tasks: iteration {parent.id} has no policies of {', '.join(missing)} to fine-tune "
+                "(send from_scratch: true to train new ones)"
+            )
+    config = body.model_dump(exclude={"parent_id", "from_scratch"})
+    iteration = Iteration(
+        index=parent.index + 1 if parent is not None else repo.next_index(session),
+        parent_id=parent.id if parent is not None else None,
+        status="created",
+        config=config,
+        created_at=utcnow(),
+        updated_at=utcnow(),
+    )
+    session.add(iteration)
+    session.flush()
+    enqueue_after_commit(session, settings, ADVANCE_TASK, iteration.id)
+    session.commit()
+    return iteration
+
+
+def _get(session: Session, iteration_id: int, *, for_update: bool = False) -> Iteration:
+    iteration = repo.by_id(session, iteration_id, for_update=for_update)
+    if iteration is None:
+        raise NotFound(f"iteration {iteration_id} does not exist")
+    return iteration
+
+
+def progress(session: Session, iteration: Iteration, jobs: list[Job]) -> list[PhaseProgress]:
+    """Current / total of every phase, from the rows (the CLI and the dashboard show the same)."""
+    config = iteration.config
+    n_policies = len(repo.policies_of(session, iteration.id)) or len(config.get("tasks", [])) * int(
+        config.get("seeds_per_task", 0)
+    )
+    succeeded: dict[str, int] = {}
+    for job in jobs:
+        if job.status == JobStatus.succeeded:
+            succeeded[job.kind] = succeeded.get(job.kind, 0) + 1
+    batch = repo.train_batch_of(session, iteration.id)
+    if batch is not None:
+        labels_in, labels_wanted = repo.label_counts(session, batch.id)
+    else:
+        labels_in = 0
+        labels_wanted = int(config.get("pairs_per_batch", 0)) * int(config.get("labels_per_pair", 1))
+    totals = {
+        "training_policies": n_policies,
+        "collecting": n_policies,
+        "rendering": n_policies * int(config.get("rollouts_per_checkpoint", 5)),
+        "labeling": labels_wanted,
+        "training_rm": 1,
+        "done": 0,
+    }
+    render_jobs = sum(1 for job in jobs if job.kind == PHASE_JOB_KIND["rendering"])
+    if render_jobs:
+        totals["rendering"] = render_jobs  # a rollout may end early; count what was collected
+    current_index = PHASES.index(iteration.phase) if iteration.phase in PHASES else -1
+    out = []
+    for index, phase in enumerate(PHASES[:-1]):
+        current = labels_in if phase == "labeling" else succeeded.get(PHASE_JOB_KIND[phase], 0)
+        if iteration.status == "done" or index < current_index:
+            state = "done"
+        elif index == current_index:
+            state = "active"
+        else:
+            state = "pending"
+        out.append(
+            PhaseProgress(phase=phase, current=min(current, totals[phase]), total=totals[phase], state=state)
+        )
+    return out
+
+
+def to_public(session: Session, iteration: Iteration, jobs: list[Job] | None = None) -> IterationPublic:
+    jobs = repo.jobs_of(session, iteration.id) if jobs is None else jobs
+    return IterationPublic(
+        id=iteration.id,
+        index=iteration.index,
+        parent_id=iteration.parent_id,
+        status=iteration.status,
+        phase=iteration.phase,
+        error=iteration.error,
+        config=iteration.config,
+        progress=progress(session, iteration, jobs),
+        created_at=iteration.created_at,
+        updated_at=iteration.updated_at,
+    )
+
+
+def detail(session: Session, iteration_id: int) -> IterationDetail:
+    iteration = _get(session, iteration_id)
+    jobs = repo.jobs_of(session, iteration.id)
+    batch = repo.train_batch_of(session, iteration.id)
+    reward_model = repo.reward_model_of(session, iteration.id)
+    return IterationDetail(
+        **to_public(session, iteration, jobs).model_dump(),
+        jobs=[
+            JobPublic(
+                id=job.id,
+                kind=job.kind,
+                target_id=job.target_id,
+                status=job.status.value,
+                current=job.current,
+                total=job.total,
+                message=job.message,
+                error=job.error,
+                attempts=job.attempts,
+                heartbeat_at=job.heartbeat_at,
+                started_at=job.started_at,
+                finished_at=job.finished_at,
+            )
+            for job in jobs
+        ],
+        batch_id=batch.id if batch is not None else None,
+        reward_model_id=reward_model.id if reward_model is not None else None,
+    )
+
+
+def listed(session: Session) -> list[IterationPublic]:
+    return [to_public(session, iteration) for iteration in repo.listed(session)]
+
+
+def cancel(session: Session, iteration_id: int) -> Iteration:
+    """Stop the iteration: its queued and running jobs are marked cancelled (a task already running
+    finishes its work, and the orchestrator ignores the result)."""
+    begin_write(session)
+    iteration = _get(session, iteration_id, for_update=True)
+    if iteration.status in ("done", "failed", "cancelled"):
+        raise Conflict(f"iteration {iteration_id} is already {iteration.status}")
+    iteration.status = "cancelled"
+    iteration.updated_at = utcnow()
+    session.execute(
+        update(Job)
+        .where(Job.iteration_id == iteration_id, Job.status.in_((JobStatus.queued, JobStatus.running)))
+        .values(status=JobStatus.cancelled, error="iteration cancelled", finished_at=utcnow())
+    )
+    session.commit()
+    return iteration
+
+
+def advance(session: Session, settings: Settings, iteration_id: int) -> Iteration:
+    """End labeling now: train the RM on the labels that are in."""
+    begin_write(session)
+    iteration = _get(session, iteration_id, for_update=True)
+    if iteration.status != "running" or iteration.phase != "labeling":
+        raise Conflict(
+            f"iteration {iteration_id} is {iteration.status} in phase {iteration.phase}; "
+            "only labeling can be advanced by hand, the other phases advance when their jobs finish"
+        )
+    batch = repo.train_batch_of(session, iteration.id)
+    if batch is None or repo.label_counts(session, batch.id)[0] == 0:
+        raise Conflict(f"iteration {iteration_id} has no labels yet: nothing to train the reward model on")
+    iteration.phase = "training_rm"
+    iteration.updated_at = utcnow()
+    enqueue_after_commit(session, settings, ADVANCE_TASK, iteration.id)
+    session.commit()
+    return iteration

@@ -1,0 +1,195 @@
+"""One tiny iteration end to end: the API launches it, a real Celery worker process (embedded
+SQLite broker, beat inside the worker) trains, rolls out and renders, a labeler answers through
+the HTTP API, the RM trains, and the next iteration starts fine-tuning with it."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from datetime import datetime
+
+import pytest
+from fastapi.testclient import TestClient
+
+from tests.conftest import ROOT
+
+TINY_PPO = {
+    "num_envs": 8,
+    "total_iterations": 2,
+    "checkpoint_every": 2,
+    "eval_episodes": 2,
+    "keep_success_threshold": 0.0,
+    "actor_hidden": [32, 32],
+    "critic_hidden": [32, 32],
+    "variant": "diversity",
+}
+BODY = {
+    "tasks": ["HandOver"],
+    "seeds_per_task": 2,
+    "ppo": TINY_PPO,
+    "rollouts_per_checkpoint": 2,
+    "pairs_per_batch": 3,
+    "labels_per_pair": 1,
+    "rm": {"max_steps": 40, "batch_size": 256, "eval_every": 20},
+    "finetune": {"alpha": 0.2},
+}
+
+
+def _wait(client, headers, iteration_id, until, timeout, log):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        detail = client.get(f"/api/v1/iterations/{iteration_id}", headers=headers).json()
+        if detail["status"] in ("failed", "cancelled"):
+            pytest.fail(f"iteration {detail['status']}: {detail['error']}\n{log.read_text()[-4000:]}")
+        if until(detail):
+            return detail
+        time.sleep(0.5)
+    pytest.fail(f"timed out in phase {detail['phase']}: {detail['progress']}\n{log.read_text()[-4000:]}")
+
+
+def _environment(settings, tmp_path, **extra):
+    """Settings for the API in this process and the environment of worker processes."""
+    broker = f"sqla+sqlite:///{tmp_path / 'broker.sqlite'}"
+    backend = f"db+sqlite:///{tmp_path / 'results.sqlite'}"
+    live = settings.model_copy(update={"broker_url": broker, "result_backend": backend})
+    env = os.environ | {
+        "DEXPREFS_DATABASE_URL": settings.database_url,
+        "DEXPREFS_BROKER_URL": broker,
+        "DEXPREFS_RESULT_BACKEND": backend,
+        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
+        "DEXPREFS_SECRET_KEY": settings.secret_key,
+        "DEXPREFS_ITERATION_POLL_SECONDS": "2",
+        **extra,
+    }
+    return live, env
+
+
+def _celery(env, log, *args):
+    command = [sys.executable, "-m", "celery", "-A", "worker.celery_app", *args]
+    with open(log, "ab") as out:
+        return subprocess.Popen(command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
+
+
+WORKER = ("worker", "-Q", "sim,train", "-c", "1", "--pool", "solo", "--without-gossip", "--without-mingle",
+          "--loglevel", "INFO")  # fmt: skip
+
+
+def _stop(*processes):
+    for process in processes:
+        if process.poll() is None:
+            process.terminate()
+    for process in processes:
+        try:
+            process.wait(20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(420)
+def test_a_tiny_iteration_runs_to_done_and_the_next_one_starts(settings, make_user, admin, tmp_path):
+    from server.app import create_app
+
+    live, env = _environment(settings, tmp_path)
+    # Accounts first: creating one is a read-then-write that SQLite refuses at once (busy snapshot)
+    # when the worker commits in between.
+    labeler = make_user("labeler")
+    log = tmp_path / "worker.log"
+    worker = _celery(env, log, *WORKER, "-B", "-s", str(tmp_path / "beat-schedule"))
+    app = create_app(live)
+    try:
+        with TestClient(app) as client:
+            started = time.monotonic()
+            response = client.post("/api/v1/iterations", headers=admin.headers, json=BODY)
+            assert response.status_code == 202, response.text
+            iteration_id = response.json()["id"]
+            marks = {}
+            detail = _wait(client, admin.headers, iteration_id, lambda d: d["phase"] == "labeling", 240, log)
+            marks["to_labeling"] = time.monotonic() - started
+
+            answered = 0
+            while answered < 3:
+                shown = client.get("/api/v1/pairs/next", headers=labeler.headers)
+                assert shown.status_code == 200, shown.text
+                pair = shown.json()
+                assert pair["left"]["video_url"] and pair["right"]["video_url"]
+                label = {"pair_id": pair["pair_id"], "choice": "left", "client_token": uuid.uuid4().hex}
+                assert client.post("/api/v1/labels", headers=labeler.headers, json=label).status_code == 201
+                answered += 1
+            assert client.get("/api/v1/pairs/next", headers=labeler.headers).status_code == 204
+
+            detail = _wait(client, admin.headers, iteration_id, lambda d: d["status"] == "done", 120, log)
+            marks["to_done"] = time.monotonic() - started
+            assert all(p["state"] == "done" and p["current"] == p["total"] for p in detail["progress"])
+            kinds = sorted({job["kind"] for job in detail["jobs"]})
+            assert kinds == ["iteration.collect", "ppo.train_policy", "rm.train", "sim.render_trajectory"]
+            assert all(job["status"] == "succeeded" for job in detail["jobs"])
+            assert len([j for j in detail["jobs"] if j["kind"] == "sim.render_trajectory"]) == 4
+            rms = client.get("/api/v1/reward-models", headers=admin.headers).json()
+            assert [rm["status"] for rm in rms] == ["ready"]
+
+            # The next iteration fine-tunes the first one's policies with its RM.
+            second = client.post("/api/v1/iterations", headers=admin.headers, json=BODY).json()["id"]
+            fine_tuned = lambda d: d["phase"] in ("collecting", "rendering", "labeling")  # noqa: E731
+            child = _wait(client, admin.headers, second, fine_tuned, 120, log)
+            marks["next_to_collecting"] = time.monotonic() - started - marks["to_done"]
+            assert child["parent_id"] == iteration_id and child["index"] == 2
+            trained = [j for j in child["jobs"] if j["kind"] == "ppo.train_policy"]
+            assert len(trained) == 2 and all(j["status"] == "succeeded" for j in trained)
+            assert (
+                client.post(f"/api/v1/iterations/{second}/cancel", headers=admin.headers).status_code == 200
+            )
+            print("tiny iteration wall clock (s):", {k: round(v, 1) for k, v in marks.items()})
+            busy: dict[str, float] = {}
+            for job in detail["jobs"]:
+                seconds = datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(
+                    job["started_at"]
+                )
+                busy[job["kind"]] = busy.get(job["kind"], 0.0) + seconds.total_seconds()
+            print("worker busy per job kind (s):", {k: round(v, 1) for k, v in busy.items()})
+    finally:
+        app.state.db.dispose()
+        _stop(worker)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_a_worker_killed_during_ppo_leaves_the_job_to_be_sent_again(settings, admin, tmp_path):
+    from server.app import create_app
+
+    live, env = _environment(settings, tmp_path, DEXPREFS_STALE_JOB_SECONDS="12")
+    log = tmp_path / "worker.log"
+    beat = _celery(env, log, "beat", "-s", str(tmp_path / "beat-schedule"), "--loglevel", "INFO")
+    first = _celery(env, log, *WORKER)
+    second = None
+    app = create_app(live)
+    # Long enough (a few seconds) that the kill lands mid-run; checkpoints every 4 to resume from.
+    body = BODY | {"ppo": TINY_PPO | {"total_iterations": 40, "checkpoint_every": 4}}
+    try:
+        with TestClient(app) as client:
+            iteration_id = client.post("/api/v1/iterations", headers=admin.headers, json=body).json()["id"]
+
+            def training(detail):
+                return any(j["status"] == "running" and 4 < j["current"] < 30 for j in detail["jobs"])
+
+            detail = _wait(client, admin.headers, iteration_id, training, 120, log)
+            (killed,) = [j for j in detail["jobs"] if j["status"] == "running"]
+            first.send_signal(signal.SIGKILL)
+            first.wait(10)
+            job = client.get(f"/api/v1/iterations/{iteration_id}", headers=admin.headers).json()["jobs"]
+            assert next(j for j in job if j["id"] == killed["id"])["status"] == "running"  # left behind
+            second = _celery(env, log, *WORKER)
+
+            done = lambda d: d["phase"] in ("collecting", "rendering", "labeling")  # noqa: E731
+            detail = _wait(client, admin.headers, iteration_id, done, 180, log)
+            job = next(j for j in detail["jobs"] if j["id"] == killed["id"])
+            assert job["status"] == "succeeded" and job["attempts"] == 2
+            assert "heartbeat stopped" in job["message"]
+            client.post(f"/api/v1/iterations/{iteration_id}/cancel", headers=admin.headers)
+    finally:
+        app.state.db.dispose()
+        _stop(*(p for p in (second, first, beat) if p is not None))

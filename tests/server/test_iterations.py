@@ -1,0 +1,134 @@
+"""The iteration API: validation, launch, progress, cancel and advance (no worker)."""
+
+from __future__ import annotations
+
+import dataclasses
+import uuid
+
+from server.db.models import Iteration
+from server.schemas.iterations import FINETUNE_FIELDS, PPO_FIELDS, RM_FIELDS
+
+BODY = {"tasks": ["HandOver"], "seeds_per_task": 2, "ppo": {"total_iterations": 4}, "pairs_per_batch": 3}
+
+
+def test_config_field_names_match_the_worker_dataclasses():
+    from worker.training.finetune import FinetuneRewardConfig
+    from worker.training.ppo.config import PPOConfig
+    from worker.training.rm.trainer import RMTrainConfig
+
+    def names(cls):
+        return {f.name for f in dataclasses.fields(cls)}
+
+    assert names(PPOConfig) - {"task", "seed"} == PPO_FIELDS
+    assert names(RMTrainConfig) | {"ensemble_size"} == RM_FIELDS
+    assert names(FinetuneRewardConfig) == FINETUNE_FIELDS
+
+
+def test_bad_bodies_get_422_with_the_reason(client, admin):
+    cases = {
+        "unknown field(s) num_env": BODY | {"ppo": {"num_env": 8}},
+        "greater than or equal to 2": BODY | {"seeds_per_task": 1},
+        "each task at most once": BODY | {"tasks": ["HandOver", "HandOver"]},
+        "Extra inputs are not permitted": BODY | {"rollouts": 3},
+        "rm: unknown field(s) steps": BODY | {"rm": {"steps": 3}},
+    }
+    for needle, body in cases.items():
+        response = client.post("/api/v1/iterations", headers=admin.headers, json=body)
+        assert response.status_code == 422, body
+        assert needle in response.text, response.text
+
+
+def test_only_admins_launch_or_read(client, make_user):
+    labeler = make_user("labeler")
+    assert client.post("/api/v1/iterations", headers=labeler.headers, json=BODY).status_code == 403
+    assert client.get("/api/v1/iterations", headers=labeler.headers).status_code == 403
+    assert client.get("/api/v1/iterations").status_code == 401
+
+
+def test_launch_read_and_cancel(client, admin):
+    response = client.post("/api/v1/iterations", headers=admin.headers, json=BODY)
+    assert response.status_code == 202, response.text
+    iteration_id = response.json()["id"]
+    listed = client.get("/api/v1/iterations", headers=admin.headers).json()
+    assert listed["count"] == 1 and listed["data"][0]["id"] == iteration_id
+    detail = client.get(f"/api/v1/iterations/{iteration_id}", headers=admin.headers).json()
+    assert detail["status"] == "created" and detail["index"] == 1 and detail["jobs"] == []
+    totals = {p["phase"]: (p["current"], p["total"]) for p in detail["progress"]}
+    assert totals == {
+        "training_policies": (0, 2), "collecting": (0, 2), "rendering": (0, 10), "labeling": (0, 3),
+        "training_rm": (0, 1),
+    }  # fmt: skip
+    assert client.get("/api/v1/iterations/999", headers=admin.headers).status_code == 404
+
+    advance = client.post(f"/api/v1/iterations/{iteration_id}/advance", headers=admin.headers)
+    assert advance.status_code == 409 and "only labeling" in advance.json()["detail"]
+    cancelled = client.post(f"/api/v1/iterations/{iteration_id}/cancel", headers=admin.headers)
+    assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
+    again = client.post(f"/api/v1/iterations/{iteration_id}/cancel", headers=admin.headers)
+    assert again.status_code == 409
+
+
+def test_a_later_iteration_needs_a_done_parent_with_the_tasks(client, admin, db):
+    first = client.post("/api/v1/iterations", headers=admin.headers, json=BODY).json()["id"]
+    response = client.post("/api/v1/iterations", headers=admin.headers, json=BODY | {"parent_id": first})
+    assert response.status_code == 422 and "not done" in response.json()["detail"]
+    with db.session() as session:
+        session.get(Iteration, first).status = "done"
+        session.commit()
+    other = BODY | {"tasks": ["CatchUnderarm"]}
+    response = client.post("/api/v1/iterations", headers=admin.headers, json=other)
+    assert response.status_code == 422 and "from_scratch" in response.json()["detail"]
+    second = client.post("/api/v1/iterations", headers=admin.headers, json=BODY).json()["id"]
+    detail = client.get(f"/api/v1/iterations/{second}", headers=admin.headers).json()
+    assert detail["parent_id"] == first and detail["index"] == 2
+    fresh = client.post("/api/v1/iterations", headers=admin.headers, json=other | {"from_scratch": True})
+    assert fresh.status_code == 202
+    assert (
+        client.get(f"/api/v1/iterations/{fresh.json()['id']}", headers=admin.headers).json()["parent_id"]
+        is None
+    )
+
+
+def test_advance_ends_labeling_once_a_label_is_in(client, admin, db, upload, make_user):
+    iteration_id = client.post("/api/v1/iterations", headers=admin.headers, json=BODY).json()["id"]
+    with db.session() as session:
+        row = session.get(Iteration, iteration_id)
+        row.status, row.phase = "running", "labeling"
+        session.commit()
+    ids = [upload(seed=i) for i in range(3)]
+    body = {"purpose": "train", "pairs": [ids[:2], ids[1:]], "iteration_id": iteration_id}
+    assert client.post("/api/v1/batches", headers=admin.headers, json=body).status_code == 201
+    url = f"/api/v1/iterations/{iteration_id}/advance"
+    response = client.post(url, headers=admin.headers)
+    assert response.status_code == 409 and "no labels yet" in response.json()["detail"]
+
+    labeler = make_user("labeler")
+    pair = client.get("/api/v1/pairs/next", headers=labeler.headers).json()
+    label = {"pair_id": pair["pair_id"], "choice": "left", "client_token": uuid.uuid4().hex}
+    assert client.post("/api/v1/labels", headers=labeler.headers, json=label).status_code == 201
+    detail = client.get(f"/api/v1/iterations/{iteration_id}", headers=admin.headers).json()
+    labeling = next(p for p in detail["progress"] if p["phase"] == "labeling")
+    assert (labeling["current"], labeling["total"], labeling["state"]) == (1, 2, "active")
+    response = client.post(url, headers=admin.headers)
+    assert response.status_code == 202 and response.json()["phase"] == "training_rm"
+
+
+def test_the_admin_page_shows_iterations_with_progress_bars(client, make_user):
+    admin = make_user("admin", password="password-123")
+    labeler = make_user("labeler", password="password-123")
+    client.post("/api/v1/iterations", headers=admin.headers, json=BODY)
+    page = client.get("/admin", follow_redirects=False)
+    assert page.status_code == 303 and page.headers["location"] == "/login?next=/admin"
+
+    client.post("/login", data={"username": labeler.username, "password": "password-123"})
+    assert client.get("/admin").status_code == 403
+    client.post("/logout")
+    client.post("/login", data={"username": admin.username, "password": "password-123"})
+    page = client.get("/admin")
+    assert page.status_code == 200
+    assert page.text.count("<progress") == 5 and 'data-iteration="1"' in page.text
+    assert (
+        "/static/js/admin.js" in page.text and "http" not in page.text.split("<main")[1].split("</main>")[0]
+    )
+    assert client.get("/static/js/admin.js").status_code == 200
+    assert client.get("/api/v1/iterations").json()["count"] == 1  # the page's cookie works for its refresh

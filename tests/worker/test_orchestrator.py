@@ -1,0 +1,287 @@
+"""The iteration state machine and the reaper, called directly: no broker, no training.
+
+A fake worker plays the jobs the orchestrator sends by writing the rows a real task would write.
+"""
+
+from __future__ import annotations
+
+from datetime import timedelta
+
+from sqlalchemy import select
+
+from server.db.base import utcnow
+from server.db.models import (
+    Batch,
+    Checkpoint,
+    Iteration,
+    Job,
+    JobStatus,
+    Label,
+    Pair,
+    Policy,
+    PolicyKind,
+    RewardModel,
+    Trajectory,
+    VideoStatus,
+)
+from worker.orchestrator import advance_iteration, reap_stale_jobs, sample_pairs, tick
+
+CONFIG = {
+    "tasks": ["HandOver", "CatchUnderarm"],
+    "seeds_per_task": 2,
+    "ppo": {"total_iterations": 4},
+    "finetune_ppo": {"total_iterations": 2},
+    "finetune": {"alpha": 0.2},
+    "rollouts_per_checkpoint": 2,
+    "pairs_per_batch": 6,
+    "labels_per_pair": 1,
+    "rm": {"max_steps": 10},
+    "max_attempts": 2,
+}
+
+
+class Outbox(list):
+    def __call__(self, name, *args):
+        self.append((name, args))
+
+    def take(self):
+        items = list(self)
+        self.clear()
+        return items
+
+
+def _iteration(db, config=CONFIG, parent_id=None, index=1) -> int:
+    with db.session() as session:
+        row = Iteration(index=index, parent_id=parent_id, status="created", config=config)
+        session.add(row)
+        session.commit()
+        return row.id
+
+
+def _play(db, sent, *, kept=True, fail=()):
+    """Do what the sent tasks would do; ``fail`` names kinds whose job fails instead."""
+    for name, args in sent:
+        target, job_id = args[0], args[1]
+        with db.session() as session:
+            job = session.get(Job, job_id)
+            job.attempts += 1
+            if name in fail:
+                job.status, job.error = JobStatus.failed, f"RuntimeError: {name} broke"
+                session.commit()
+                continue
+            if name == "ppo.train_policy":
+                for step in (2, 4):
+                    session.add(
+                        Checkpoint(
+                            policy_id=target, step=step, path=f"p/{target}/{step}", kept=kept and step == 2
+                        )
+                    )
+            elif name == "iteration.collect":
+                checkpoint = session.get(Checkpoint, target)
+                policy = session.get(Policy, checkpoint.policy_id)
+                for seed in range(args[2]):
+                    session.add(
+                        Trajectory(
+                            task=policy.task, policy_id=policy.id, checkpoint_id=target, seed=seed,
+                            length=30, n_hands=2, npz_path=f"t/{target}/{seed}.npz",
+                            video_status=VideoStatus.pending,
+                        )
+                    )  # fmt: skip
+            elif name == "sim.render_trajectory":
+                session.get(Trajectory, target).video_status = VideoStatus.ready
+            elif name == "rm.train":
+                row = session.get(RewardModel, target)
+                row.status, row.path = "ready", f"reward_models/{target}"
+            job.status = JobStatus.succeeded
+            session.commit()
+
+
+def _label_all(db, batch_id, labeler_id):
+    with db.session() as session:
+        for pair in session.scalars(select(Pair).where(Pair.batch_id == batch_id)):
+            session.add(
+                Label(
+                    pair_id=pair.id, labeler_id=labeler_id, choice="left", left_trajectory_id=pair.trajectory_a_id,
+                    preferred_trajectory_id=pair.trajectory_a_id, client_token=f"token-{pair.id}",
+                )
+            )  # fmt: skip
+            pair.labels_missing = 0
+        session.commit()
+
+
+def _phase(db, iteration_id):
+    with db.session() as session:
+        row = session.get(Iteration, iteration_id)
+        return row.status, row.phase, row.error
+
+
+def test_a_first_iteration_goes_through_every_phase(db, make_user):
+    send = Outbox()
+    iteration_id = _iteration(db)
+    assert advance_iteration(db, iteration_id, send) == "training_policies"
+    first = send.take()
+    # Alg. 1: within a task one policy at a time; the two tasks side by side.
+    assert [name for name, _ in first] == ["ppo.train_policy"] * 2
+    assert advance_iteration(db, iteration_id, send) == "training_policies" and send == []  # idempotent
+    _play(db, first)
+    advance_iteration(db, iteration_id, send)
+    second = send.take()
+    assert len(second) == 2 and {a[0] for _, a in second}.isdisjoint({a[0] for _, a in first})
+    _play(db, second, kept=False)  # these two fall back to their last checkpoint
+
+    assert advance_iteration(db, iteration_id, send) == "collecting"
+    collect = send.take()
+    assert [name for name, _ in collect] == ["iteration.collect"] * 4 and all(a[2] == 2 for _, a in collect)
+    with db.session() as session:
+        row = session.get(Iteration, iteration_id)
+        selected = row.config["selected_checkpoints"]
+        policies = session.scalars(select(Policy).where(Policy.iteration_id == iteration_id)).all()
+        steps = {p.id: selected[str(p.id)]["step"] for p in policies}
+        kept = {p.id: selected[str(p.id)]["kept"] for p in policies}
+        notes = session.scalars(select(Job.message).where(Job.kind == "iteration.collect")).all()
+    assert sorted(steps.values()) == [2, 2, 4, 4] and sum(kept.values()) == 2
+    assert sum(1 for n in notes if n and "fell back to its last" in n) == 2
+    _play(db, collect)
+
+    assert advance_iteration(db, iteration_id, send) == "rendering"
+    renders = send.take()
+    assert len(renders) == 8
+    _play(db, renders)
+
+    assert advance_iteration(db, iteration_id, send) == "labeling" and send == []
+    with db.session() as session:
+        batch = session.scalars(select(Batch).where(Batch.iteration_id == iteration_id)).one()
+        pairs = session.scalars(select(Pair).where(Pair.batch_id == batch.id)).all()
+        owner = {t.id: (t.task, t.policy_id) for t in session.scalars(select(Trajectory))}
+    assert len(pairs) == 6 and {p.task for p in pairs} == set(CONFIG["tasks"])
+    for pair in pairs:  # same task, different policies
+        (task_a, policy_a), (task_b, policy_b) = owner[pair.trajectory_a_id], owner[pair.trajectory_b_id]
+        assert task_a == task_b == pair.task and policy_a != policy_b
+    assert advance_iteration(db, iteration_id, send) == "labeling"  # waits for labels, one batch only
+
+    _label_all(db, batch.id, make_user("labeler").id)
+    assert advance_iteration(db, iteration_id, send) == "training_rm"
+    rm = send.take()
+    assert [name for name, _ in rm] == ["rm.train"]
+    _play(db, rm)
+    assert advance_iteration(db, iteration_id, send) == "done"
+    assert _phase(db, iteration_id) == ("done", "done", None)
+    assert advance_iteration(db, iteration_id, send) == "done" and send == []
+
+
+def test_the_next_iteration_fine_tunes_the_parents_policies_with_its_rm(db):
+    send = Outbox()
+    parent_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
+    with db.session() as session:
+        parent = session.get(Iteration, parent_id)
+        parent.status, parent.phase = "done", "done"
+        originals = [Policy(iteration_id=parent_id, task="HandOver", seed=s, config={}) for s in (0, 1)]
+        rm = RewardModel(iteration_id=parent_id, status="ready", path="reward_models/1")
+        session.add_all([*originals, rm])
+        session.commit()
+        original_ids, rm_id = [p.id for p in originals], rm.id
+
+    child_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]}, parent_id=parent_id, index=2)
+    advance_iteration(db, child_id, send)
+    with db.session() as session:
+        children = session.scalars(
+            select(Policy).where(Policy.iteration_id == child_id).order_by(Policy.id)
+        ).all()
+    assert [c.parent_id for c in children] == original_ids
+    assert all(c.kind == PolicyKind.rm_finetuned for c in children)
+    assert children[0].config == {
+        "total_iterations": 2, "reward_model_id": rm_id, "finetune": {"alpha": 0.2}
+    }  # fmt: skip
+    first = send.take()
+    assert [(name, args[0]) for name, args in first] == [("ppo.train_policy", children[0].id)]
+    _play(db, first)
+    advance_iteration(db, child_id, send)
+    second = send.take()
+    assert [(name, args[0]) for name, args in second] == [("ppo.train_policy", children[1].id)]
+    _play(db, second)
+    assert advance_iteration(db, child_id, send) == "collecting"
+
+
+def test_a_parent_without_a_ready_rm_fails_the_child_with_the_reason(db):
+    parent_id = _iteration(db)
+    with db.session() as session:
+        session.get(Iteration, parent_id).status = "done"
+        session.commit()
+    child_id = _iteration(db, parent_id=parent_id, index=2)
+    assert advance_iteration(db, child_id, Outbox()) is None
+    status, _, error = _phase(db, child_id)
+    assert status == "failed" and "no ready reward model" in error
+
+
+def test_a_failed_job_is_sent_again_then_fails_the_iteration_with_its_reason(db):
+    send = Outbox()
+    iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
+    advance_iteration(db, iteration_id, send)
+    first = send.take()
+    _play(db, first, fail=("ppo.train_policy",))
+    advance_iteration(db, iteration_id, send)
+    assert send.take() == first  # attempt 2 of 2
+    with db.session() as session:
+        job = session.get(Job, first[0][1][1])
+        assert job.status == JobStatus.queued and "attempt 1 failed: RuntimeError" in job.message
+    _play(db, first, fail=("ppo.train_policy",))
+    advance_iteration(db, iteration_id, send)
+    status, phase, error = _phase(db, iteration_id)
+    assert status == "failed" and phase == "training_policies"
+    assert "after 2 attempt(s): RuntimeError: ppo.train_policy broke" in error
+    assert send == []
+
+
+def test_the_reaper_resends_a_job_whose_heartbeat_stopped_then_fails_it(db):
+    send = Outbox()
+    iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
+    advance_iteration(db, iteration_id, send)
+    (name, args), = send.take()  # fmt: skip
+    job_id = args[1]
+
+    def claim(attempt, age_seconds):
+        with db.session() as session:
+            job = session.get(Job, job_id)
+            job.status, job.attempts = JobStatus.running, attempt
+            job.heartbeat_at = utcnow() - timedelta(seconds=age_seconds)
+            session.commit()
+
+    claim(1, 5)
+    assert reap_stale_jobs(db, send, stale_seconds=60) == [] and send == []  # alive
+    claim(1, 120)
+    (reaped,) = reap_stale_jobs(db, send, stale_seconds=60)
+    assert reaped.resent and send.take() == [(name, args)]
+    with db.session() as session:
+        assert session.get(Job, job_id).status == JobStatus.queued
+    claim(2, 120)  # attempt 2 of 2 dies as well
+    (reaped,) = reap_stale_jobs(db, send, stale_seconds=60)
+    assert not reaped.resent and "worker lost: heartbeat stopped" in reaped.reason and send == []
+    tick(db, send)
+    status, _, error = _phase(db, iteration_id)
+    assert status == "failed" and "worker lost" in error
+
+
+def test_an_unknown_task_fails_the_iteration_before_any_job(db):
+    send = Outbox()
+    iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver", "Juggle"]})
+    advance_iteration(db, iteration_id, send)
+    status, _, error = _phase(db, iteration_id)
+    assert status == "failed" and "unknown task(s) Juggle; known: " in error and send == []
+
+
+def test_cancelled_iterations_are_left_alone(db):
+    send = Outbox()
+    iteration_id = _iteration(db)
+    with db.session() as session:
+        session.get(Iteration, iteration_id).status = "cancelled"
+        session.commit()
+    assert advance_iteration(db, iteration_id, send) is None and send == []
+    assert tick(db, send) == {}
+
+
+def test_sample_pairs_spreads_over_tasks_and_never_pairs_a_policy_with_itself():
+    rows = [(1, "A", 10), (2, "A", 10), (3, "A", 11), (4, "B", 20), (5, "B", 21), (6, "B", 21)]
+    pairs = sample_pairs(rows, ["A", "B"], 10, seed=0)
+    assert sorted(pairs) == [("A", 1, 3), ("A", 2, 3), ("B", 4, 5), ("B", 4, 6)]
+    assert [t for t, _, _ in sample_pairs(rows, ["A", "B"], 3, seed=1)].count("A") == 2
+    assert sample_pairs([(1, "A", 10), (2, "A", 10)], ["A"], 3, seed=0) == []

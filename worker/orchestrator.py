@@ -1,0 +1,394 @@
+"""The iteration state machine (SPEC 2): rows in, jobs out, no memory between calls.
+
+``advance_iteration`` reads an iteration's rows, settles the jobs of its current phase (a failed
+job is sent again until ``max_attempts``, then the iteration fails with the job's reason), creates
+the jobs of the phase when none exist yet, and moves to the next phase when all of them
+succeeded. It holds the iteration's row lock (SQLite: the write lock) while it decides, and sends
+the Celery messages only after that transaction committed, so running it twice, or concurrently,
+creates nothing twice.
+
+Phases: ``training_policies`` (Alg. 1: one policy after the other within a task, tasks side by
+side) -> ``collecting`` (the last kept checkpoint of each policy, else its last checkpoint,
+recorded) -> ``rendering`` -> ``labeling`` (a train batch of cross-policy pairs of the same task)
+-> ``training_rm`` -> ``done``.
+
+``reap_stale_jobs`` is the reaper: a ``running`` job whose heartbeat is older than
+``stale_seconds`` lost its worker (the embedded broker never redelivers its message); it is sent
+again up to the retry limit, then marked failed with the reason.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime, timedelta
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.db.base import utcnow
+from server.db.models import BatchPurpose, Iteration, Job, JobStatus, Policy, PolicyKind, RewardModel
+from server.db.session import Database, begin_write
+from server.repositories import batches as batches_repo
+from server.repositories import iterations as repo
+
+Send = Callable[..., None]
+"""``send(task_name, *args)``: sends a Celery task by name (``server.jobs.send_now`` in workers)."""
+
+PHASES = ("training_policies", "collecting", "rendering", "labeling", "training_rm", "done")
+TRAIN_POLICY = "ppo.train_policy"
+COLLECT = "iteration.collect"
+RENDER = "sim.render_trajectory"
+TRAIN_RM = "rm.train"
+PHASE_JOB_KIND = {
+    "training_policies": TRAIN_POLICY,
+    "collecting": COLLECT,
+    "rendering": RENDER,
+    "training_rm": TRAIN_RM,
+}
+STALE_SECONDS = 60.0
+"""A running job whose heartbeat (every 5 s) is this old has lost its worker."""
+DEFAULT_MAX_ATTEMPTS = 3
+RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, "sim.collect_trajectories")
+"""Job kinds whose task is ``task(target_id, job_id, ...)``: the reaper can send them again."""
+
+
+class IterationFailed(Exception):
+    pass
+
+
+@dataclass
+class _Step:
+    session: Session
+    iteration: Iteration
+    outbox: list[tuple[str, tuple[Any, ...]]] = field(default_factory=list)
+
+    @property
+    def config(self) -> dict[str, Any]:
+        return self.iteration.config
+
+    @property
+    def max_attempts(self) -> int:
+        return int(self.config.get("max_attempts", DEFAULT_MAX_ATTEMPTS))
+
+
+def task_args(job: Job, config: dict[str, Any]) -> tuple[Any, ...]:
+    """The arguments of the job's Celery task: ``(target_id, job_id, *extra)``."""
+    if job.kind == COLLECT:
+        return (job.target_id, job.id, int(config.get("rollouts_per_checkpoint", 5)))
+    return (job.target_id, job.id)
+
+
+def _job(step: _Step, kind: str, target_id: int, message: str | None = None) -> Job:
+    """The iteration's job for ``(kind, target_id)``; created and queued for sending when new."""
+    job = step.session.scalars(
+        select(Job)
+        .where(Job.iteration_id == step.iteration.id, Job.kind == kind, Job.target_id == target_id)
+        .order_by(Job.id.desc())
+        .limit(1)
+    ).first()
+    if job is None:
+        job = Job(
+            kind=kind,
+            target_id=target_id,
+            iteration_id=step.iteration.id,
+            status=JobStatus.queued,
+            message=message,
+            created_at=utcnow(),
+        )
+        step.session.add(job)
+        step.session.flush()
+        step.outbox.append((kind, task_args(job, step.config)))
+    return job
+
+
+def _settled(step: _Step, jobs: list[Job]) -> bool:
+    """True when every job succeeded; sends failed ones again up to the retry limit; raises
+    IterationFailed with the job's reason past it."""
+    done = True
+    for job in jobs:
+        if job.status == JobStatus.succeeded:
+            continue
+        done = False
+        if job.status in (JobStatus.failed, JobStatus.cancelled):
+            reason = (job.error or job.status.value).strip().splitlines()[0][:500]
+            if job.attempts >= step.max_attempts or job.status == JobStatus.cancelled:
+                raise IterationFailed(
+                    f"job {job.id} ({job.kind} {job.target_id}) failed after {job.attempts} attempt(s): {reason}"
+                )
+            job.status = JobStatus.queued
+            job.message = f"sent again after attempt {job.attempts} failed: {reason}"
+            step.outbox.append((job.kind, task_args(job, step.config)))
+    return done
+
+
+def _create_policies(step: _Step) -> None:
+    """Iteration 1: tasks x seeds from scratch. Later: one rm_finetuned child per parent policy,
+    starting from the parent's last checkpoint, rewarded by the parent iteration's RM."""
+    import sim
+
+    iteration, config = step.iteration, step.config
+    unknown = sorted(set(config["tasks"]) - set(sim.list_tasks()))
+    if unknown:
+        raise IterationFailed(f"unknown task(s) {', '.join(unknown)}; known: {', '.join(sim.list_tasks())}")
+    ppo = dict(config.get("ppo", {}))
+    if iteration.parent_id is None:
+        for task in config["tasks"]:
+            for seed in range(int(config["seeds_per_task"])):
+                step.session.add(
+                    Policy(
+                        iteration_id=iteration.id,
+                        task=task,
+                        seed=seed,
+                        kind=PolicyKind.original,
+                        name=f"{task}-it{iteration.index}-s{seed}",
+                        config=ppo,
+                        created_at=utcnow(),
+                    )
+                )
+        return
+    reward_model = repo.reward_model_of(step.session, iteration.parent_id)
+    if reward_model is None or reward_model.status != "ready":
+        raise IterationFailed(f"parent iteration {iteration.parent_id} has no ready reward model")
+    parents = [p for p in repo.policies_of(step.session, iteration.parent_id) if p.task in config["tasks"]]
+    missing = sorted(set(config["tasks"]) - {p.task for p in parents})
+    if missing:
+        raise IterationFailed(
+            f"parent iteration {iteration.parent_id} has no policies of {', '.join(missing)}"
+        )
+    for parent in parents:
+        step.session.add(
+            Policy(
+                iteration_id=iteration.id,
+                task=parent.task,
+                seed=parent.seed,
+                kind=PolicyKind.rm_finetuned,
+                name=f"{parent.task}-it{iteration.index}-s{parent.seed}-rm",
+                parent_id=parent.id,
+                config={
+                    **ppo,
+                    **config.get("finetune_ppo", {}),
+                    "reward_model_id": reward_model.id,
+                    "finetune": dict(config.get("finetune", {})),
+                },
+                created_at=utcnow(),
+            )
+        )
+
+
+def _training_policies(step: _Step) -> bool:
+    policies = repo.policies_of(step.session, step.iteration.id)
+    by_set: dict[tuple[str, str], list[Policy]] = {}
+    for policy in policies:
+        by_set.setdefault((policy.task, policy.kind.value), []).append(policy)
+    done = True
+    for members in by_set.values():
+        # Alg. 1: a policy is trained against the finished ones of its set, so one at a time.
+        for policy in members:
+            job = _job(step, TRAIN_POLICY, policy.id)
+            if not _settled(step, [job]):
+                done = False
+                break
+    return done
+
+
+def _collecting(step: _Step) -> bool:
+    policies = repo.policies_of(step.session, step.iteration.id)
+    checkpoints = repo.checkpoints_of(step.session, [p.id for p in policies])
+    selected = dict(step.config.get("selected_checkpoints", {}))
+    jobs = []
+    for policy in policies:
+        own = [c for c in checkpoints if c.policy_id == policy.id]
+        if not own:
+            raise IterationFailed(f"policy {policy.id} ({policy.name}) has no checkpoint")
+        kept = [c for c in own if c.kept]
+        chosen = (kept or own)[-1]
+        note = None
+        if not kept:
+            note = (
+                f"no checkpoint of policy {policy.id} passed the keep threshold; "
+                f"fell back to its last (step {chosen.step}, success {chosen.success_rate})"
+            )
+        selected[str(policy.id)] = {"checkpoint_id": chosen.id, "step": chosen.step, "kept": bool(kept)}
+        jobs.append(_job(step, COLLECT, chosen.id, message=note))
+    if selected != step.config.get("selected_checkpoints"):
+        step.iteration.config = {**step.config, "selected_checkpoints": selected}
+    return _settled(step, jobs)
+
+
+def _selected_checkpoint_ids(step: _Step) -> list[int]:
+    return [int(v["checkpoint_id"]) for v in step.config.get("selected_checkpoints", {}).values()]
+
+
+def _rendering(step: _Step) -> bool:
+    trajectories = repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step))
+    if not trajectories:
+        raise IterationFailed("collection produced no trajectories")
+    return _settled(step, [_job(step, RENDER, t.id) for t in trajectories])
+
+
+def sample_pairs(
+    trajectories: list[tuple[int, str, int]], tasks: list[str], n_pairs: int, seed: int
+) -> list[tuple[str, int, int]]:
+    """``n_pairs`` pairs ``(task, a, b)`` of the same task and different policies from
+    ``(trajectory_id, task, policy_id)`` rows, spread evenly over the tasks, without repeats."""
+    rng = random.Random(seed)
+    candidates: dict[str, list[tuple[int, int]]] = {}
+    for task in tasks:
+        rows = [(tid, pid) for tid, t, pid in trajectories if t == task]
+        candidates[task] = [(a, b) for i, (a, pa) in enumerate(rows) for b, pb in rows[i + 1 :] if pa != pb]
+        rng.shuffle(candidates[task])
+    pairs: list[tuple[str, int, int]] = []
+    while len(pairs) < n_pairs and any(candidates.values()):
+        for task in tasks:
+            if candidates[task] and len(pairs) < n_pairs:
+                a, b = candidates[task].pop()
+                pairs.append((task, a, b))
+    return pairs
+
+
+def _labeling(step: _Step) -> bool:
+    iteration = step.iteration
+    batch = repo.train_batch_of(step.session, iteration.id)
+    if batch is None:
+        trajectories = repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step))
+        rows = [(t.id, t.task, t.policy_id) for t in trajectories if t.policy_id is not None]
+        pairs = sample_pairs(
+            rows, list(step.config["tasks"]), int(step.config["pairs_per_batch"]), iteration.id
+        )
+        if not pairs:
+            raise IterationFailed("no pair of trajectories of the same task and different policies")
+        batch = batches_repo.add_with_pairs(
+            step.session,
+            BatchPurpose.train,
+            int(step.config.get("labels_per_pair", 1)),
+            [(task, a, b, None) for task, a, b in pairs],
+            None,
+            iteration.id,
+        )
+    labels_in, wanted = repo.label_counts(step.session, batch.id)
+    return labels_in >= wanted
+
+
+def _training_rm(step: _Step) -> bool:
+    iteration = step.iteration
+    row = repo.reward_model_of(step.session, iteration.id)
+    if row is None:
+        parent = repo.reward_model_of(step.session, iteration.parent_id) if iteration.parent_id else None
+        row = RewardModel(
+            iteration_id=iteration.id,
+            parent_id=parent.id if parent is not None else None,
+            status="created",
+            config=dict(step.config.get("rm", {})),
+            created_at=utcnow(),
+        )
+        step.session.add(row)
+        step.session.flush()
+    return _settled(step, [_job(step, TRAIN_RM, row.id)])
+
+
+PHASE_STEPS: dict[str, Callable[[_Step], bool]] = {
+    "training_policies": _training_policies,
+    "collecting": _collecting,
+    "rendering": _rendering,
+    "labeling": _labeling,
+    "training_rm": _training_rm,
+}
+
+
+def _send_all(send: Send, outbox: list[tuple[str, tuple[Any, ...]]]) -> None:
+    for name, args in outbox:
+        send(name, *args)
+
+
+def advance_iteration(db: Database, iteration_id: int, send: Send) -> str | None:
+    """Move the iteration as far as its rows allow; returns its phase afterwards."""
+    with db.session() as session:
+        begin_write(session)
+        iteration = repo.by_id(session, iteration_id, for_update=True)
+        if iteration is None:
+            raise ValueError(f"iteration {iteration_id} does not exist")
+        if iteration.status not in ("created", "running"):
+            session.rollback()
+            return iteration.phase
+        step = _Step(session, iteration)
+        try:
+            if iteration.status == "created":
+                _create_policies(step)
+                session.flush()
+                iteration.status, iteration.phase = "running", PHASES[0]
+            while iteration.phase in PHASE_STEPS and PHASE_STEPS[iteration.phase](step):
+                iteration.phase = PHASES[PHASES.index(iteration.phase) + 1]
+            if iteration.phase == "done":
+                iteration.status = "done"
+        except IterationFailed as exc:
+            step.outbox.clear()
+            iteration.status, iteration.error = "failed", str(exc)
+        iteration.updated_at = utcnow()
+        phase = iteration.phase
+        session.commit()
+    _send_all(send, step.outbox)
+    return phase
+
+
+@dataclass(frozen=True)
+class Reaped:
+    job_id: int
+    resent: bool
+    reason: str
+
+
+def reap_stale_jobs(
+    db: Database,
+    send: Send,
+    *,
+    stale_seconds: float = STALE_SECONDS,
+    iteration_id: int | None = None,
+    now: datetime | None = None,
+) -> list[Reaped]:
+    """Send again (or, past the retry limit, fail with the reason) every running job whose heartbeat
+    stopped more than ``stale_seconds`` ago. Jobs of iterations that are not running are left alone."""
+    cutoff = (now or utcnow()) - timedelta(seconds=stale_seconds)
+    reaped: list[Reaped] = []
+    outbox: list[tuple[str, tuple[Any, ...]]] = []
+    with db.session() as session:
+        begin_write(session)
+        query = select(Job).where(
+            Job.status == JobStatus.running, Job.heartbeat_at < cutoff, Job.kind.in_(RESENDABLE)
+        )
+        if iteration_id is not None:
+            query = query.where(Job.iteration_id == iteration_id)
+        for job in session.scalars(query.order_by(Job.id)):
+            iteration = session.get(Iteration, job.iteration_id) if job.iteration_id else None
+            if iteration is not None and iteration.status != "running":
+                continue
+            config = iteration.config if iteration is not None else {}
+            limit = int(config.get("max_attempts", DEFAULT_MAX_ATTEMPTS))
+            beat = job.heartbeat_at.isoformat(timespec="seconds") if job.heartbeat_at else "never"
+            if job.attempts < limit:
+                job.status = JobStatus.queued
+                job.message = (
+                    f"heartbeat stopped (last {beat}); sent again after attempt {job.attempts} of {limit}"
+                )
+                outbox.append((job.kind, task_args(job, config)))
+                reaped.append(Reaped(job.id, True, job.message))
+            else:
+                job.status = JobStatus.failed
+                job.error = (
+                    f"worker lost: heartbeat stopped (last {beat}) on attempt {job.attempts} of {limit}"
+                )
+                job.finished_at = utcnow()
+                reaped.append(Reaped(job.id, False, job.error))
+        session.commit()
+    _send_all(send, outbox)
+    return reaped
+
+
+def tick(db: Database, send: Send, *, stale_seconds: float = STALE_SECONDS) -> dict[int, str | None]:
+    """Reap stale jobs, then advance every unfinished iteration (the periodic poll)."""
+    reap_stale_jobs(db, send, stale_seconds=stale_seconds)
+    with db.session() as session:
+        ids = repo.running_ids(session)
+    return {iteration_id: advance_iteration(db, iteration_id, send) for iteration_id in ids}

@@ -1,0 +1,100 @@
+"""Celery tasks of the iteration loop (queue ``sim``): the orchestrator and its triggers.
+
+The orchestrator is stateless and idempotent, so it may run as often as anyone likes. It runs:
+- after every task that worked on an iteration's job row finishes, failed or not (``task_postrun``);
+- when a worker starts (``worker_ready``): an iteration whose worker died resumes when one returns;
+- every ``ITERATION_POLL_SECONDS`` from Celery beat (``celery -A worker.celery_app beat`` or a
+  worker with ``-B``): the reaper's clock, and what notices that a batch has all its labels (labels
+  arrive through the API, which sends nothing per label).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from celery.signals import task_postrun, worker_ready
+
+from server.artifacts import ArtifactStore
+from server.config import get_settings
+from server.db.models import Job
+from server.db.session import Database
+from server.jobs import send_now
+from worker.celery_app import app
+from worker.jobs import tracked_job
+from worker.orchestrator import COLLECT, RESENDABLE, STALE_SECONDS, advance_iteration, reap_stale_jobs, tick
+
+ITERATION_POLL_SECONDS = float(os.environ.get("DEXPREFS_ITERATION_POLL_SECONDS", "30"))
+STALE_JOB_SECONDS = float(os.environ.get("DEXPREFS_STALE_JOB_SECONDS", str(STALE_SECONDS)))
+
+app.conf.beat_schedule = {
+    **(app.conf.beat_schedule or {}),
+    "iteration-tick": {"task": "iteration.tick", "schedule": ITERATION_POLL_SECONDS},
+}
+
+
+def _send(name: str, *args: Any) -> None:
+    send_now(get_settings(), name, *args)
+
+
+@app.task(name="iteration.advance", acks_late=True)
+def advance(iteration_id: int) -> dict[str, object]:
+    """Reap this iteration's stale jobs, then move it as far as its rows allow."""
+    db = Database(get_settings())
+    try:
+        reaped = reap_stale_jobs(db, _send, stale_seconds=STALE_JOB_SECONDS, iteration_id=iteration_id)
+        phase = advance_iteration(db, iteration_id, _send)
+        return {"iteration_id": iteration_id, "phase": phase, "reaped": [r.job_id for r in reaped]}
+    finally:
+        db.dispose()
+
+
+@app.task(name="iteration.tick", acks_late=True)
+def poll() -> dict[str, object]:
+    """Reap every stale job and advance every unfinished iteration."""
+    db = Database(get_settings())
+    try:
+        return {str(k): v for k, v in tick(db, _send, stale_seconds=STALE_JOB_SECONDS).items()}
+    finally:
+        db.dispose()
+
+
+@app.task(name=COLLECT, acks_late=True)
+def collect(checkpoint_id: int, job_id: int | None = None, num_rollouts: int = 5) -> dict[str, object]:
+    """Roll out a checkpoint ``num_rollouts`` times; rendering is the orchestrator's next phase."""
+    from worker.policies import collect_checkpoint
+
+    settings = get_settings()
+    db = Database(settings)
+    try:
+        with tracked_job(db, COLLECT, checkpoint_id, job_id=job_id):
+            ids = collect_checkpoint(db, ArtifactStore(settings.artifacts_dir), checkpoint_id, num_rollouts)
+        return {"checkpoint_id": checkpoint_id, "trajectory_ids": ids}
+    finally:
+        db.dispose()
+
+
+@task_postrun.connect
+def _advance_after_job(sender: Any = None, args: Any = None, kwargs: Any = None, **_: Any) -> None:
+    name = getattr(sender, "name", "")
+    if name not in RESENDABLE:
+        return
+    job_id = (kwargs or {}).get("job_id")
+    if job_id is None and args is not None and len(args) > 1:
+        job_id = args[1]
+    if job_id is None:
+        return
+    db = Database(get_settings())
+    try:
+        with db.session() as session:
+            job = session.get(Job, int(job_id))
+            iteration_id = job.iteration_id if job is not None else None
+    finally:
+        db.dispose()
+    if iteration_id is not None:
+        _send("iteration.advance", iteration_id)
+
+
+@worker_ready.connect
+def _resume_on_start(**_: Any) -> None:
+    _send("iteration.tick")
