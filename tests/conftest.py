@@ -269,6 +269,7 @@ def live_server(settings) -> Iterator[LiveServer]:
         "DEXPREFS_LEASE_SECONDS": str(settings.lease_seconds),
         "DEXPREFS_REPEAT_FRACTION": str(settings.repeat_fraction),
         "DEXPREFS_REPEAT_DELAY_SECONDS": str(settings.repeat_delay_seconds),
+        "DEXPREFS_REQUIRE_FULL_VIEW": str(settings.require_full_view).lower(),
     }
     server = LiveServer(url=f"http://127.0.0.1:{port}", env=env, port=port)
     server.start()

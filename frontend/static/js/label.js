@@ -168,7 +168,11 @@
       if (response.status === 201) el.count.textContent = String(Number(el.count.textContent) + 1);
       else if (response.status === 409) say((await response.json()).detail);
       else if (!response.ok) say(`Not saved (${response.status}): ${(await response.text()).slice(0, 200)}`);
-      show(upcoming ? await upcoming : await prepare(freeSlot(), []));
+      // The prefetch may have found nothing while this answer was pending; the answer itself can
+      // queue a pair (a repeat), so ask once more before saying that nothing is left.
+      const prefetched = upcoming ? await upcoming : null;
+      upcoming = null;
+      show(prefetched || (await prepare(freeSlot(), [])));
     } catch (err) {
       say(`Could not save your answer: ${err.message}. Try again.`);
       setAnswerable(true);
