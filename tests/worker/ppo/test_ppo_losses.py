@@ -52,7 +52,9 @@ def test_adaptive_learning_rate_rule() -> None:
     assert adapt_learning_rate(3e-4, 0.001, 0.016, 1e-5, 1e-2) == pytest.approx(4.5e-4)
     assert adapt_learning_rate(3e-4, 0.016, 0.016, 1e-5, 1e-2) == pytest.approx(3e-4)
     assert adapt_learning_rate(1.2e-5, 1.0, 0.016, 1e-5, 1e-2) == pytest.approx(1e-5)
-    assert adapt_learning_rate(8e-3, 0.0, 0.016, 1e-5, 1e-2) == pytest.approx(1e-2)
+    assert adapt_learning_rate(8e-3, 0.001, 0.016, 1e-5, 1e-2) == pytest.approx(1e-2)
+    # KL exactly 0 (first minibatch: current policy == collection policy) keeps lr, as Bi-DexHands.
+    assert adapt_learning_rate(3e-4, 0.0, 0.016, 1e-5, 1e-2) == pytest.approx(3e-4)
 
 
 def test_guarded_pole_term_values_and_continuity() -> None:

@@ -59,10 +59,16 @@ def gaussian_kl(
 
 
 def adapt_learning_rate(lr: float, kl: float, desired_kl: float, lr_min: float, lr_max: float) -> float:
-    """KL > 2 * desired -> lr / 1.5; KL < desired / 2 -> lr * 1.5; kept within [lr_min, lr_max]."""
+    """KL > 2 * desired -> lr / 1.5; 0 < KL < desired / 2 -> lr * 1.5; kept within [lr_min, lr_max].
+
+    KL == 0 leaves lr alone, as in Bi-DexHands / rsl_rl (`kl_mean > 0.0`): the trainer measures
+    KL(collection policy || current policy) before each minibatch step, so the first minibatch of
+    every iteration reads exactly 0 and, without the guard, raised lr by 1.5 every iteration for
+    nothing (the schedule then ramped lr up early in each iteration and cut it back late).
+    """
     if kl > 2.0 * desired_kl:
         lr = lr / 1.5
-    elif kl < desired_kl / 2.0:
+    elif 0.0 < kl < desired_kl / 2.0:
         lr = lr * 1.5
     return min(max(lr, lr_min), lr_max)
 

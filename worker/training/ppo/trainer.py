@@ -97,8 +97,15 @@ def train_policy(
     Metrics rows: iteration, total_iterations, global_step, variant, n_finished, task_reward and
     shaped_reward (mean per env step of the rollout), episode_return, episode_shaped_return,
     episode_length, success_rate (over the last EPISODE_WINDOW finished episodes, None before the
-    first), episodes_finished (this iteration), kl, lr, pg_loss, v_loss, entropy, diversity_loss,
-    clip_fraction, action_std, collect_s, update_s, iteration_s, env_steps_per_s.
+    first), episodes_finished (this iteration), kl, kl_max, lr, lr_mean, pg_loss, v_loss, entropy,
+    diversity_loss, clip_fraction, action_std, collect_s, update_s, iteration_s, env_steps_per_s.
+
+    `kl` and `kl_max` are the mean and max over the iteration's minibatches of KL(collection
+    policy || policy before that minibatch's step), joint over action dims: it grows through the
+    epochs, and the first minibatch reads 0. `lr` is the lr after the iteration's last adaptation
+    (what the next iteration starts with); `lr_mean` the mean lr its minibatch steps used. With the
+    adaptive schedule these differ a lot: lr rises by 1.5 per minibatch while KL is small and falls
+    once it is large, so a high `kl` next to an `lr` at its floor is the schedule at work.
     """
     cfg = config
     dev = torch.device(cfg.device)
@@ -144,8 +151,9 @@ def train_policy(
     value_clip = cfg.clip_range if cfg.clip_value_loss else None
 
     buf = RolloutBuffer(T, N, env.obs_dim, env.act_dim, device=dev)
-    result = TrainResult(agent=agent, run_dir=run_dir, iteration=start_iteration - 1,
-                         start_iteration=start_iteration)
+    result = TrainResult(
+        agent=agent, run_dir=run_dir, iteration=start_iteration - 1, start_iteration=start_iteration
+    )
     obs = torch.as_tensor(env.reset(), dtype=torch.float32, device=dev)
     ep_return, ep_shaped, ep_len = np.zeros(N), np.zeros(N), np.zeros(N, dtype=np.int64)
     win_return: deque[float] = deque(maxlen=EPISODE_WINDOW)
@@ -171,7 +179,8 @@ def train_policy(
                 reward = task_reward
             else:
                 reward = np.asarray(
-                    reward_transform(task_reward, info, obs_np, action_np, agent.numpy_log_prob), dtype=np.float32
+                    reward_transform(task_reward, info, obs_np, action_np, agent.numpy_log_prob),
+                    dtype=np.float32,
                 )
                 assert reward.shape == (N,), "reward_transform must return [N]"
                 if isinstance(reward_transform, Resettable):
@@ -221,7 +230,7 @@ def train_policy(
             buf.advantages = (buf.advantages - buf.advantages.mean()) / (buf.advantages.std() + 1e-8)
 
         # ---- 3. update: epochs x minibatches ----
-        stats: dict[str, list[float]] = {k: [] for k in ("kl", "pg", "v", "ent", "div", "clipfrac")}
+        stats: dict[str, list[float]] = {k: [] for k in ("kl", "lr", "pg", "v", "ent", "div", "clipfrac")}
         for _epoch in range(cfg.num_epochs):
             for mb in buf.minibatches(cfg.num_minibatches, mb_gen):
                 dist = agent.distribution(mb.obs)
@@ -250,6 +259,7 @@ def train_policy(
                     ratio = torch.exp(new_log_prob - mb.log_probs)
                     stats["clipfrac"].append(((ratio - 1.0).abs() > cfg.clip_range).float().mean().item())
                 stats["kl"].append(kl)
+                stats["lr"].append(lr)
                 stats["pg"].append(pg_loss.item())
                 stats["v"].append(v_loss.item())
                 stats["ent"].append(entropy.item())
@@ -274,7 +284,9 @@ def train_policy(
             "success_rate": _mean_or_none(win_success),
             "episodes_finished": episodes_finished,
             "kl": float(np.mean(stats["kl"])),
+            "kl_max": float(np.max(stats["kl"])),
             "lr": lr,
+            "lr_mean": float(np.mean(stats["lr"])),
             "pg_loss": float(np.mean(stats["pg"])),
             "v_loss": float(np.mean(stats["v"])),
             "entropy": float(np.mean(stats["ent"])),
@@ -304,8 +316,13 @@ def train_policy(
             evaluation = None
             if cfg.eval_episodes > 0:
                 evaluation = evaluate_policy(
-                    agent, cfg.task, cfg.eval_episodes, cfg.keep_success_threshold,
-                    seed=cfg.seed + 104729, deterministic=cfg.eval_deterministic, env_factory=env_factory,
+                    agent,
+                    cfg.task,
+                    cfg.eval_episodes,
+                    cfg.keep_success_threshold,
+                    seed=cfg.seed + 104729,
+                    deterministic=cfg.eval_deterministic,
+                    env_factory=env_factory,
                 )
                 write_eval(path, {"iteration": iteration, **evaluation.to_dict()})
                 result.evaluations.append(evaluation)
@@ -353,8 +370,13 @@ def train_policy_set(
                 on_progress(i * config.total_iterations + current, total)
 
         res = train_policy(
-            cfg_i, root / f"policy_{i}", finished=finished, env_factory=env_factory,
-            on_metrics=rows, on_progress=progress, on_checkpoint=on_checkpoint,
+            cfg_i,
+            root / f"policy_{i}",
+            finished=finished,
+            env_factory=env_factory,
+            on_metrics=rows,
+            on_progress=progress,
+            on_checkpoint=on_checkpoint,
         )
         results.append(res)
         finished.append(freeze(copy.deepcopy(res.agent)))
