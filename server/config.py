@@ -73,6 +73,12 @@ class Settings(BaseSettings):
     demo_max_steps: int = Field(default=120, ge=10, le=600)
     """Longest demo rollout in control steps (60 Hz); clips play at 30 fps, so twice as long."""
 
+    iteration_poll_seconds: float = Field(default=30.0, gt=0)
+    """How often Celery beat runs ``iteration.tick`` (reaper and orchestrator poll)."""
+
+    stale_job_seconds: float = Field(default=60.0, gt=0)
+    """A running job whose heartbeat is older than this lost its worker and is sent again."""
+
     sqlite_synchronous: Literal["OFF", "NORMAL", "FULL"] = "NORMAL"
     """SQLite fsync policy in WAL mode. NORMAL never loses a commit when a process dies (what the
     kill test checks); FULL also survives a power cut at the cost of one fsync per commit."""

@@ -10,7 +10,6 @@ The orchestrator is stateless and idempotent, so it may run as often as anyone l
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 from celery.signals import task_postrun, worker_ready
@@ -22,10 +21,10 @@ from server.db.session import Database
 from server.jobs import send_now
 from worker.celery_app import app
 from worker.jobs import tracked_job
-from worker.orchestrator import COLLECT, RESENDABLE, STALE_SECONDS, advance_iteration, reap_stale_jobs, tick
+from worker.orchestrator import COLLECT, RESENDABLE, advance_iteration, reap_stale_jobs, tick
 
-ITERATION_POLL_SECONDS = float(os.environ.get("DEXPREFS_ITERATION_POLL_SECONDS", "30"))
-STALE_JOB_SECONDS = float(os.environ.get("DEXPREFS_STALE_JOB_SECONDS", str(STALE_SECONDS)))
+ITERATION_POLL_SECONDS = get_settings().iteration_poll_seconds
+STALE_JOB_SECONDS = get_settings().stale_job_seconds
 
 app.conf.beat_schedule = {
     **(app.conf.beat_schedule or {}),
