@@ -8,6 +8,7 @@ from pathlib import Path
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 
 from server.api.routes import (
     auth,
@@ -40,7 +41,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         yield
         app.state.db.dispose()
 
-    app = FastAPI(
+    # The machines are offline: /docs and /redoc load Swagger UI and ReDoc from local files.
+    app = FastAPIOffline(
         title="DexPrefs",
         summary="Human preferences for human-like dexterous robot hands",
         version="0.1.0",

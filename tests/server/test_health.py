@@ -22,3 +22,14 @@ def test_healthz_is_503_when_the_broker_is_down(settings):
     application.state.db.dispose()
     assert response.status_code == 503
     assert response.json()["broker"]["ok"] is False and response.json()["database"]["ok"] is True
+
+
+def test_api_docs_load_without_a_cdn(client):
+    page = client.get("/docs")
+    assert page.status_code == 200
+    assert "cdn." not in page.text and "/static-offline-docs/swagger-ui-bundle.js" in page.text
+    assert client.get("/static-offline-docs/swagger-ui-bundle.js").status_code == 200
+    schema = client.get("/openapi.json").json()
+    assert {"/api/v1/pairs/next", "/api/v1/labels", "/api/v1/trajectories", "/api/v1/batches"} <= set(
+        schema["paths"]
+    )
