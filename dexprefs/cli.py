@@ -210,10 +210,8 @@ def _run_demo_once(settings) -> None:  # type: ignore[no-untyped-def]
     marker = settings.artifacts_dir.parent / "demo-done"
     if marker.exists():
         return
-    try:
-        from dexprefs import demo as demo_module
-    except ImportError:
-        return
+    from dexprefs import demo as demo_module
+
     demo_module.run(settings, console)
     marker.write_text(time.strftime("%Y-%m-%dT%H:%M:%S") + "\n")
 

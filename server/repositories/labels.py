@@ -5,7 +5,7 @@ from datetime import datetime
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from server.db.models import Label, Pair
+from server.db.models import Label, Pair, User
 
 
 def by_client_token(session: Session, labeler_id: int, client_token: str) -> Label | None:
@@ -49,8 +49,6 @@ def counts_for(session: Session, labeler_id: int, since: datetime) -> tuple[int,
 def quality_rows(session: Session) -> list[tuple]:
     """Per label: ``(labeler_id, username, pair_id, repeat_of_id, gold_preferred_id, trajectory_a_id,
     choice, preferred_trajectory_id, watch_ms)``, for the label-quality report."""
-    from server.db.models import User
-
     query = (
         select(
             Label.labeler_id,

@@ -3,15 +3,15 @@ from __future__ import annotations
 from tests.conftest import FAKE_MP4
 
 
-def test_video_url_supports_range_requests_without_login(client, make_user, make_batch, app):
+def test_video_url_supports_range_requests_without_login(client, make_user, make_batch):
     make_batch(n_pairs=1)
     labeler = make_user("labeler")
     url = client.get("/api/v1/pairs/next", headers=labeler.headers).json()["left"]["video_url"]
-    anonymous = app and client  # the signed URL needs no cookie or header
-    full = anonymous.get(url)
+    assert not client.cookies  # the signed URL alone opens it: no cookie, no Authorization header
+    full = client.get(url)
     assert full.status_code == 200 and full.content == FAKE_MP4
     assert full.headers["content-type"] == "video/mp4" and full.headers["accept-ranges"] == "bytes"
-    part = anonymous.get(url, headers={"Range": "bytes=4-11"})
+    part = client.get(url, headers={"Range": "bytes=4-11"})
     assert part.status_code == 206 and part.content == b"ftypisom"
     assert part.headers["content-range"] == f"bytes 4-11/{len(FAKE_MP4)}"
 

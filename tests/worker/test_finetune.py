@@ -154,7 +154,7 @@ def test_ppo_hook_kl_ablation_uses_both_log_prob_functions() -> None:
     info = {"joint_pos": np.zeros((2, 1, 24)), "hand_actions": np.zeros((2, 1, 20))}
     r = hook(np.zeros(2), info, np.zeros((2, 5)), np.zeros((2, 3)), lambda o, a: np.array([-0.5, -3.0]))
     with torch.no_grad():
-        r_hf = wrapper.rm.buffer.model(torch.zeros(352)).item()  # type: ignore[attr-defined]
+        r_hf = wrapper.buffer.model(torch.zeros(352)).item()  # type: ignore[attr-defined]
     np.testing.assert_allclose(r, [r_hf - 2.0 * 0.5, r_hf + 2.0 * 2.0], rtol=0, atol=1e-5)
     re_hook = PPORewardHook(make_reward_wrapper(FinetuneRewardConfig(variant="reward_engineering")))
     info = {"hand_torques": np.ones((2, 3)), "hand_qvel": np.zeros((2, 3))}

@@ -171,53 +171,40 @@ class RewardWrapper:
         self.c_tracker.load_state_dict(state)
 
 
-class _RMTerm:
-    """r_HF per env from a step buffer (shared by ``rm`` and ``kl_ablation``)."""
+class _RMRewardBase(RewardWrapper):
+    """Shared by ``rm`` and ``kl_ablation``: r_HF per env from a step buffer of RM windows."""
 
-    def __init__(self, buffer: StepRewardBuffer) -> None:
+    def __init__(self, config: FinetuneRewardConfig, buffer: StepRewardBuffer) -> None:
+        super().__init__(config)
         self.buffer = buffer
 
     def reset(self, done: Tensor | np.ndarray) -> None:
         self.buffer.reset(done)
 
-    def r_hf(self, inputs: RewardInputs, variant: str) -> Tensor:
-        jp = _need(inputs.joint_pos, "joint_pos", variant)
-        act = _need(inputs.hand_actions, "hand_actions", variant)
+    def r_hf(self, inputs: RewardInputs) -> Tensor:
+        jp = _need(inputs.joint_pos, "joint_pos", self.variant)
+        act = _need(inputs.hand_actions, "hand_actions", self.variant)
         return self.buffer(jp, act, inputs.done).to(inputs.r_task.device)
 
 
-class RMReward(RewardWrapper):
+class RMReward(_RMRewardBase):
     """Seed eq. ``rm_obj1``: ``r = r_task + alpha * c * r_HF(tau_t)``, all [N]."""
 
     variant: RewardVariant = "rm"
 
-    def __init__(self, config: FinetuneRewardConfig, buffer: StepRewardBuffer) -> None:
-        super().__init__(config)
-        self.rm = _RMTerm(buffer)
-
-    def reset(self, done: Tensor | np.ndarray) -> None:
-        self.rm.reset(done)
-
     def shape(self, inputs: RewardInputs) -> Tensor:
-        r_hf = self.rm.r_hf(inputs, self.variant)
+        r_hf = self.r_hf(inputs)
         self._last["r_hf"] = float(r_hf.mean())
         return inputs.r_task + self.config.alpha * self.c * r_hf
 
 
-class KLAblationReward(RewardWrapper):
+class KLAblationReward(_RMRewardBase):
     """Seed eq. ``rm_obj2``: ``r = r_HF(tau_t) - beta * (log pi_theta - log pi_theta0)``, all [N]."""
 
     variant: RewardVariant = "kl_ablation"
 
-    def __init__(self, config: FinetuneRewardConfig, buffer: StepRewardBuffer) -> None:
-        super().__init__(config)
-        self.rm = _RMTerm(buffer)
-
-    def reset(self, done: Tensor | np.ndarray) -> None:
-        self.rm.reset(done)
-
     def shape(self, inputs: RewardInputs) -> Tensor:
-        r_hf = self.rm.r_hf(inputs, self.variant)
+        r_hf = self.r_hf(inputs)
         log_ratio = _need(inputs.log_prob, "log_prob", self.variant) - _need(
             inputs.ref_log_prob, "ref_log_prob", self.variant
         )

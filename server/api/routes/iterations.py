@@ -1,13 +1,9 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, status
-from fastapi.responses import HTMLResponse, RedirectResponse
+from fastapi import APIRouter, status
 
-from server.api.deps import AdminDep, OptionalUser, SessionDep, SettingsDep
-from server.api.routes.pages import TEMPLATES
-from server.db.models import Role
+from server.api.deps import AdminDep, SessionDep, SettingsDep
 from server.schemas.iterations import (
-    PHASES,
     IterationCreate,
     IterationCreated,
     IterationDetail,
@@ -17,7 +13,7 @@ from server.services import iterations as service
 
 PREFIX = "/api/v1/iterations"
 router = APIRouter(tags=["iterations"])
-"""The iteration API and the ``/admin`` dashboard page that shows it."""
+"""The iteration API; the ``/admin`` dashboard page (routes/pages.py) shows it."""
 
 
 @router.post(PREFIX, response_model=IterationCreated, status_code=status.HTTP_202_ACCEPTED)
@@ -51,14 +47,3 @@ def advance_iteration(iteration_id: int, session: SessionDep, settings: Settings
     """End labeling early: the reward model trains on the labels that are in."""
     service.advance(session, settings, iteration_id)
     return service.detail(session, iteration_id)
-
-
-@router.get("/admin", response_class=HTMLResponse, include_in_schema=False)
-def admin_page(request: Request, user: OptionalUser, session: SessionDep):
-    if user is None:
-        return RedirectResponse("/login?next=/admin", status_code=status.HTTP_303_SEE_OTHER)
-    if user.role != Role.admin:
-        return HTMLResponse("<h1>403</h1><p>Admins only.</p>", status_code=status.HTTP_403_FORBIDDEN)
-    return TEMPLATES.TemplateResponse(
-        request, "admin.html", {"user": user, "iterations": service.listed(session), "phases": PHASES[:-1]}
-    )

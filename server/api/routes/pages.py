@@ -10,8 +10,10 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 
 from server.api.deps import SESSION_COOKIE, OptionalUser, SessionDep, SettingsDep
-from server.db.models import Role
+from server.db.models import Role, User
+from server.schemas.iterations import PHASES
 from server.security import create_access_token
+from server.services import iterations as iterations_service
 from server.services.quality import label_quality
 from server.services.users import authenticate
 
@@ -89,12 +91,21 @@ def _safe_next(target: str) -> str:
     return target if target.startswith("/") and not target.startswith("//") else "/label"
 
 
-@router.get("/admin/labelers", response_class=HTMLResponse)
-def labelers_page(request: Request, user: OptionalUser, session: SessionDep):
+def _admin_page(request: Request, user: User | None, template: str, context: dict[str, object]) -> Response:
+    """Admin pages: log in first (back here afterwards); labelers get 403."""
     if user is None:
-        return RedirectResponse("/login?next=/admin/labelers", status_code=status.HTTP_303_SEE_OTHER)
+        return RedirectResponse(f"/login?next={request.url.path}", status_code=status.HTTP_303_SEE_OTHER)
     if user.role != Role.admin:
         return HTMLResponse("<h1>403</h1><p>Admins only.</p>", status_code=status.HTTP_403_FORBIDDEN)
-    return TEMPLATES.TemplateResponse(
-        request, "admin_labelers.html", {"user": user, "report": label_quality(session)}
-    )
+    return TEMPLATES.TemplateResponse(request, template, {"user": user, **context})
+
+
+@router.get("/admin", response_class=HTMLResponse)
+def iterations_page(request: Request, user: OptionalUser, session: SessionDep):
+    context = {"iterations": iterations_service.listed(session), "phases": PHASES[:-1]}
+    return _admin_page(request, user, "admin.html", context)
+
+
+@router.get("/admin/labelers", response_class=HTMLResponse)
+def labelers_page(request: Request, user: OptionalUser, session: SessionDep):
+    return _admin_page(request, user, "admin_labelers.html", {"report": label_quality(session)})
