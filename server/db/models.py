@@ -107,6 +107,9 @@ class Iteration(Base):
     phase: Mapped[str | None] = mapped_column(String(32), default=None)
     config: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
     error: Mapped[str | None] = mapped_column(Text, default=None)
+    results: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
+    """What workers computed about the iteration for its report (``evaluation``: RM scores of its
+    trajectories, diversity, t-SNE plot paths). Config is what was asked; results is what came out."""
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow, onupdate=utcnow)
 
