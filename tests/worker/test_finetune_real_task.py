@@ -163,6 +163,10 @@ def test_rm_finetune_lowers_joint_jerk_on_handover(tmp_path: Path) -> None:
 
     # The RM term reached the policy: the mean shaped reward per step rose over the fine-tune.
     shaped = [m["shaped_reward"] for m in finetuned["rm"].metrics]
+    # The metrics rows carry the RM term for the learning curves, and it rose with the shaped reward.
+    r_hf = [m["r_hf"] for m in finetuned["rm"].metrics]
+    assert all(np.isfinite(r_hf)) and np.mean(r_hf[-20:]) > np.mean(r_hf[:20])
+    assert "r_hf" not in finetuned["task"].metrics[0]
     assert np.mean(shaped[-20:]) > np.mean(shaped[:20]) + 0.05  # seen: +0.20 to +0.36
     # Same budget, same seed, same start: the RM fine-tune is clearly less jerky than task-only PPO.
     assert sampled["rm"] < 0.98 * sampled["task"]  # seen: 0.93-0.95 (seeds 0-3)

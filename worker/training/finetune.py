@@ -310,3 +310,6 @@ class PPORewardHook:
 
     def reset(self, done: np.ndarray) -> None:
         self.wrapper.reset(done)
+
+    def stats(self) -> dict[str, float]:
+        return self.wrapper.stats()

@@ -42,6 +42,13 @@ class Resettable(Protocol):
     def reset(self, done: np.ndarray) -> None: ...
 
 
+@runtime_checkable
+class ReportsStats(Protocol):
+    def stats(self) -> dict[str, float]:
+        """The last call's terms (e.g. ``r_hf``, ``c``) as means over envs, for learning curves."""
+        ...
+
+
 RewardTransform = Callable[[np.ndarray, dict[str, Any], np.ndarray, np.ndarray, LogProbFn], np.ndarray]
 """Hook called once per env step before storage:
 `(task_reward [N], info, obs [N, obs_dim], actions [N, act_dim], log_prob_fn) -> shaped reward [N]`.

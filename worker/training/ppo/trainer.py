@@ -28,6 +28,7 @@ from worker.training.ppo.collect import EvalResult, evaluate_policy
 from worker.training.ppo.config import PPOConfig
 from worker.training.ppo.envs import (
     EnvFactory,
+    ReportsStats,
     Resettable,
     RewardTransform,
     close_env,
@@ -164,6 +165,7 @@ def train_policy(
     for iteration in range(start_iteration, cfg.total_iterations + 1):
         t0 = time.perf_counter()
         episodes_finished = 0
+        reward_terms: dict[str, list[float]] = {}
 
         # ---- 1. collect T steps from N envs ----
         for t in range(T):
@@ -185,6 +187,9 @@ def train_policy(
                 assert reward.shape == (N,), "reward_transform must return [N]"
                 if isinstance(reward_transform, Resettable):
                     reward_transform.reset(done)
+                if isinstance(reward_transform, ReportsStats):
+                    for key, value in reward_transform.stats().items():
+                        reward_terms.setdefault(key, []).append(value)
 
             buf.obs[t] = obs
             buf.actions[t] = action
@@ -298,6 +303,8 @@ def train_policy(
             "iteration_s": t_update - t0,
             "env_steps_per_s": N * T / max(t_update - t0, 1e-9),
         }
+        # The shaping terms (r_hf, c, penalty, ...) averaged over the rollout; never over PPO's own keys.
+        row.update({k: float(np.mean(v)) for k, v in reward_terms.items() if k not in row})
         result.metrics.append(row)
         result.iteration = iteration
         if on_metrics is not None:
