@@ -13,6 +13,7 @@ import httpx
 import pytest
 
 from server.jobs import celery_client
+from server.migrate import head_revision
 from tests.conftest import free_port
 
 pytestmark = pytest.mark.slow
@@ -54,7 +55,7 @@ def test_up_serves_demo_videos_and_runs_a_worker(tmp_path: Path):
             f"db+sqlite:///{tmp_path / 'var' / 'results.db'}",
         )
         answer = client.send_task("system.ping", queue="sim", routing_key="sim").get(timeout=90)
-        assert answer["schema"] == "0001"
+        assert answer["schema"] == head_revision()
     finally:
         up.send_signal(signal.SIGTERM)
         try:

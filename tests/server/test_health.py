@@ -3,6 +3,7 @@ from __future__ import annotations
 from fastapi.testclient import TestClient
 
 from server.app import create_app
+from server.migrate import head_revision
 from tests.conftest import free_port
 
 
@@ -11,7 +12,7 @@ def test_healthz_reports_database_and_broker(client):
     assert response.status_code == 200
     body = response.json()
     assert body["ok"] is True and body["database"]["ok"] and body["broker"]["ok"]
-    assert "schema revision 0001" in body["database"]["detail"]
+    assert f"schema revision {head_revision()}" in body["database"]["detail"]
 
 
 def test_healthz_is_503_when_the_broker_is_down(settings):

@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from server.jobs import celery_client, queue_for
+from server.migrate import head_revision
 from tests.conftest import BROKER_URL, ROOT
 
 
@@ -33,7 +34,7 @@ def test_worker_answers_a_task_sent_by_name(settings, tmp_path):
         client = celery_client(broker, backend)
         result = client.send_task("system.ping", queue=queue_for("system.ping"), routing_key="sim")
         answer = result.get(timeout=60)
-        assert answer["schema"] == "0001"
+        assert answer["schema"] == head_revision()
         assert answer["pid"] == worker.pid
     finally:
         worker.terminate()
