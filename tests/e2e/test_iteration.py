@@ -15,7 +15,7 @@ from datetime import datetime
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.conftest import ROOT
+from tests.conftest import BROKER_URL, ROOT
 
 TINY_PPO = {
     "num_envs": 8,
@@ -39,16 +39,29 @@ BODY = {
 }
 
 
+def _tail(logs) -> str:
+    """The end of the worker log(s), for a failure message."""
+    paths = logs if isinstance(logs, tuple) else (logs,)
+    return "\n".join(f"--- {p.name}\n{p.read_text()[-4000:]}" for p in paths if p.exists())
+
+
+def _purge(broker_url: str) -> None:
+    """Messages left in Redis by an earlier run would reach these workers first."""
+    import redis
+
+    redis.Redis.from_url(broker_url).flushdb()
+
+
 def _wait(client, headers, iteration_id, until, timeout, log):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         detail = client.get(f"/api/v1/iterations/{iteration_id}", headers=headers).json()
         if detail["status"] in ("failed", "cancelled"):
-            pytest.fail(f"iteration {detail['status']}: {detail['error']}\n{log.read_text()[-4000:]}")
+            pytest.fail(f"iteration {detail['status']}: {detail['error']}\n{_tail(log)}")
         if until(detail):
             return detail
         time.sleep(0.5)
-    pytest.fail(f"timed out in phase {detail['phase']}: {detail['progress']}\n{log.read_text()[-4000:]}")
+    pytest.fail(f"timed out in phase {detail['phase']}: {detail['progress']}\n{_tail(log)}")
 
 
 def _environment(settings, tmp_path, **extra):
@@ -89,6 +102,54 @@ def _stop(*processes):
             process.kill()
 
 
+def _one_iteration_and_the_start_of_the_next(client, admin, labeler, log):
+    """POST an iteration, label its pairs through the HTTP API, see it done, start the next one."""
+    started = time.monotonic()
+    response = client.post("/api/v1/iterations", headers=admin.headers, json=BODY)
+    assert response.status_code == 202, response.text
+    iteration_id = response.json()["id"]
+    marks = {}
+    detail = _wait(client, admin.headers, iteration_id, lambda d: d["phase"] == "labeling", 240, log)
+    marks["to_labeling"] = time.monotonic() - started
+
+    answered = 0
+    while answered < 3:
+        shown = client.get("/api/v1/pairs/next", headers=labeler.headers)
+        assert shown.status_code == 200, shown.text
+        pair = shown.json()
+        assert pair["left"]["video_url"] and pair["right"]["video_url"]
+        label = {"pair_id": pair["pair_id"], "choice": "left", "client_token": uuid.uuid4().hex}
+        assert client.post("/api/v1/labels", headers=labeler.headers, json=label).status_code == 201
+        answered += 1
+    assert client.get("/api/v1/pairs/next", headers=labeler.headers).status_code == 204
+
+    detail = _wait(client, admin.headers, iteration_id, lambda d: d["status"] == "done", 120, log)
+    marks["to_done"] = time.monotonic() - started
+    assert all(p["state"] == "done" and p["current"] == p["total"] for p in detail["progress"])
+    kinds = sorted({job["kind"] for job in detail["jobs"]})
+    assert kinds == ["iteration.collect", "ppo.train_policy", "rm.train", "sim.render_trajectory"]
+    assert all(job["status"] == "succeeded" for job in detail["jobs"])
+    assert len([j for j in detail["jobs"] if j["kind"] == "sim.render_trajectory"]) == 4
+    rms = client.get("/api/v1/reward-models", headers=admin.headers).json()
+    assert [rm["status"] for rm in rms] == ["ready"]
+
+    # The next iteration fine-tunes the first one's policies with its RM.
+    second = client.post("/api/v1/iterations", headers=admin.headers, json=BODY).json()["id"]
+    fine_tuned = lambda d: d["phase"] in ("collecting", "rendering", "labeling")  # noqa: E731
+    child = _wait(client, admin.headers, second, fine_tuned, 120, log)
+    marks["next_to_collecting"] = time.monotonic() - started - marks["to_done"]
+    assert child["parent_id"] == iteration_id and child["index"] == 2
+    trained = [j for j in child["jobs"] if j["kind"] == "ppo.train_policy"]
+    assert len(trained) == 2 and all(j["status"] == "succeeded" for j in trained)
+    assert client.post(f"/api/v1/iterations/{second}/cancel", headers=admin.headers).status_code == 200
+    print("tiny iteration wall clock (s):", {k: round(v, 1) for k, v in marks.items()})
+    busy: dict[str, float] = {}
+    for job in detail["jobs"]:
+        seconds = datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(job["started_at"])
+        busy[job["kind"]] = busy.get(job["kind"], 0.0) + seconds.total_seconds()
+    print("worker busy per job kind (s):", {k: round(v, 1) for k, v in busy.items()})
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(420)
 def test_a_tiny_iteration_runs_to_done_and_the_next_one_starts(settings, make_user, admin, tmp_path):
@@ -103,57 +164,44 @@ def test_a_tiny_iteration_runs_to_done_and_the_next_one_starts(settings, make_us
     app = create_app(live)
     try:
         with TestClient(app) as client:
-            started = time.monotonic()
-            response = client.post("/api/v1/iterations", headers=admin.headers, json=BODY)
-            assert response.status_code == 202, response.text
-            iteration_id = response.json()["id"]
-            marks = {}
-            detail = _wait(client, admin.headers, iteration_id, lambda d: d["phase"] == "labeling", 240, log)
-            marks["to_labeling"] = time.monotonic() - started
-
-            answered = 0
-            while answered < 3:
-                shown = client.get("/api/v1/pairs/next", headers=labeler.headers)
-                assert shown.status_code == 200, shown.text
-                pair = shown.json()
-                assert pair["left"]["video_url"] and pair["right"]["video_url"]
-                label = {"pair_id": pair["pair_id"], "choice": "left", "client_token": uuid.uuid4().hex}
-                assert client.post("/api/v1/labels", headers=labeler.headers, json=label).status_code == 201
-                answered += 1
-            assert client.get("/api/v1/pairs/next", headers=labeler.headers).status_code == 204
-
-            detail = _wait(client, admin.headers, iteration_id, lambda d: d["status"] == "done", 120, log)
-            marks["to_done"] = time.monotonic() - started
-            assert all(p["state"] == "done" and p["current"] == p["total"] for p in detail["progress"])
-            kinds = sorted({job["kind"] for job in detail["jobs"]})
-            assert kinds == ["iteration.collect", "ppo.train_policy", "rm.train", "sim.render_trajectory"]
-            assert all(job["status"] == "succeeded" for job in detail["jobs"])
-            assert len([j for j in detail["jobs"] if j["kind"] == "sim.render_trajectory"]) == 4
-            rms = client.get("/api/v1/reward-models", headers=admin.headers).json()
-            assert [rm["status"] for rm in rms] == ["ready"]
-
-            # The next iteration fine-tunes the first one's policies with its RM.
-            second = client.post("/api/v1/iterations", headers=admin.headers, json=BODY).json()["id"]
-            fine_tuned = lambda d: d["phase"] in ("collecting", "rendering", "labeling")  # noqa: E731
-            child = _wait(client, admin.headers, second, fine_tuned, 120, log)
-            marks["next_to_collecting"] = time.monotonic() - started - marks["to_done"]
-            assert child["parent_id"] == iteration_id and child["index"] == 2
-            trained = [j for j in child["jobs"] if j["kind"] == "ppo.train_policy"]
-            assert len(trained) == 2 and all(j["status"] == "succeeded" for j in trained)
-            assert (
-                client.post(f"/api/v1/iterations/{second}/cancel", headers=admin.headers).status_code == 200
-            )
-            print("tiny iteration wall clock (s):", {k: round(v, 1) for k, v in marks.items()})
-            busy: dict[str, float] = {}
-            for job in detail["jobs"]:
-                seconds = datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(
-                    job["started_at"]
-                )
-                busy[job["kind"]] = busy.get(job["kind"], 0.0) + seconds.total_seconds()
-            print("worker busy per job kind (s):", {k: round(v, 1) for k, v in busy.items()})
+            _one_iteration_and_the_start_of_the_next(client, admin, labeler, log)
     finally:
         app.state.db.dispose()
         _stop(worker)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(420)
+def test_the_same_iteration_on_redis_with_a_sim_worker_and_a_train_worker(
+    settings, make_user, admin, tmp_path
+):
+    """Production shape: a Redis broker, one worker per queue (render machines vs GPU machines)."""
+    from server.app import create_app
+
+    if not BROKER_URL.startswith("redis://"):
+        pytest.skip("needs a Redis broker: DEXPREFS_TEST_BROKER_URL=redis://... (make test sets it)")
+    live, env = _environment(settings, tmp_path)
+    live = live.model_copy(update={"broker_url": BROKER_URL, "result_backend": BROKER_URL})
+    env |= {"DEXPREFS_BROKER_URL": BROKER_URL, "DEXPREFS_RESULT_BACKEND": BROKER_URL}
+    _purge(BROKER_URL)
+    labeler = make_user("labeler")
+    sim_log, train_log = tmp_path / "sim-worker.log", tmp_path / "train-worker.log"
+    queue_worker = [a for a in WORKER if a not in ("-Q", "sim,train")]
+    sim_worker = _celery(env, sim_log, *queue_worker, "-Q", "sim", "-n", "sim@%h", "-B",
+                         "-s", str(tmp_path / "beat-schedule"))  # fmt: skip
+    train_worker = _celery(env, train_log, *queue_worker, "-Q", "train", "-n", "train@%h")
+    app = create_app(live)
+    try:
+        with TestClient(app) as client:
+            _one_iteration_and_the_start_of_the_next(client, admin, labeler, (sim_log, train_log))
+        # Routing: training ran only on the train worker, rollouts and rendering only on the sim worker.
+        sim_text, train_text = sim_log.read_text(), train_log.read_text()
+        assert "ppo.train_policy" in train_text and "rm.train" in train_text
+        assert "sim.render_trajectory" in sim_text and "iteration.collect" in sim_text
+        assert "ppo.train_policy[" not in sim_text and "sim.render_trajectory[" not in train_text
+    finally:
+        app.state.db.dispose()
+        _stop(sim_worker, train_worker)
 
 
 @pytest.mark.slow
