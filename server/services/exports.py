@@ -4,9 +4,10 @@ The zip is produced while it is sent: rows are read from the database in chunks,
 Parquet row groups into the zip entry, and the compressed bytes are handed to the response as
 they appear, so memory stays flat however many labels there are.
 
-Contents: ``labels.parquet`` (one row per label), ``pairs.parquet``, ``trajectories.parquet``,
-``policies.parquet``, ``arrays/<trajectory_id>.npz``, ``configs.json``, ``metadata.json`` and a
-dataset card ``README.md``.
+Contents: ``labels.parquet`` (one row per label), ``labelers.parquet`` (one row per labeler with
+labels in the export, with the account's ``profile``: a synthetic teacher's parameters),
+``pairs.parquet``, ``trajectories.parquet``, ``policies.parquet``, ``arrays/<trajectory_id>.npz``,
+``configs.json``, ``metadata.json`` and a dataset card ``README.md``.
 """
 
 from __future__ import annotations
@@ -49,6 +50,19 @@ LABEL_SCHEMA = pa.schema(
         ("created_at", pa.timestamp("us", tz="UTC")),
     ]
 )
+LABELER_SCHEMA = pa.schema(
+    [
+        ("labeler_id", pa.int64()),
+        ("labeler", pa.string()),
+        ("role", pa.string()),
+        ("active", pa.bool_()),
+        ("labels", pa.int64()),
+        ("profile", pa.string()),
+        ("created_at", pa.timestamp("us", tz="UTC")),
+    ]
+)
+"""``profile`` is the account's JSON profile as text (null when it has none); a synthetic teacher's
+holds ``{"teacher": {criterion, beta, eps, threshold, gamma, skip_threshold, seed, ...}}``."""
 PAIR_SCHEMA = pa.schema(
     [
         ("pair_id", pa.int64()),
@@ -207,6 +221,43 @@ def stream_preferences(
             archive, sink, "labels.parquet", LABEL_SCHEMA, session, label_query, label_row, counts
         )
 
+        per_labeler = (
+            select(Label.labeler_id, func.count(Label.id).label("labels"))
+            .join(Pair, Pair.id == Label.pair_id)
+            .where(*pair_filter)
+            .group_by(Label.labeler_id)
+            .subquery()
+        )
+        labeler_query = (
+            select(
+                User.id,
+                User.username,
+                User.role,
+                User.active,
+                per_labeler.c.labels,
+                User.profile,
+                User.created_at,
+            )
+            .join(per_labeler, per_labeler.c.labeler_id == User.id)
+            .order_by(User.id)
+        )
+
+        def labeler_row(row: Sequence[Any]) -> dict[str, Any]:
+            uid, uname, role, active, labels, profile, created = row
+            return {
+                "labeler_id": uid,
+                "labeler": uname,
+                "role": str(role),
+                "active": active,
+                "labels": labels,
+                "profile": json.dumps(profile, sort_keys=True) if profile is not None else None,
+                "created_at": created,
+            }
+
+        yield from _write_table(
+            archive, sink, "labelers.parquet", LABELER_SCHEMA, session, labeler_query, labeler_row, counts
+        )
+
         pair_query = (
             select(
                 Pair.id,
@@ -336,6 +387,7 @@ def stream_preferences(
             "labelers": session.scalar(select(func.count(func.distinct(Label.labeler_id)))),
             "tables": {
                 "labels.parquet": LABEL_SCHEMA.names,
+                "labelers.parquet": LABELER_SCHEMA.names,
                 "pairs.parquet": PAIR_SCHEMA.names,
                 "trajectories.parquet": TRAJECTORY_SCHEMA.names,
                 "policies.parquet": POLICY_SCHEMA.names,
@@ -386,6 +438,9 @@ DexPrefs {metadata["code_version"]} on {metadata["created_at"]}{
 | `labels.parquet` | {
         counts.get("labels", 0)
     } | one row per answer: labeler, choice, which trajectory was shown on the left, the preferred trajectory (null for not_sure), watch time, tags |
+| `labelers.parquet` | {
+        counts.get("labelers", 0)
+    } | one row per labeler with labels here: name, role, label count, `profile` (JSON text; a synthetic teacher's criterion and noise parameters under `"teacher"`, null for people) |
 | `pairs.parquet` | {
         counts.get("pairs", 0)
     } | the pairs shown, with batch purpose (train / eval / gold), labels wanted and received |
@@ -401,6 +456,11 @@ DexPrefs {metadata["code_version"]} on {metadata["created_at"]}{
 
 `choice` is relative to the side shown: `left` means `left_trajectory_id` was preferred. Use
 `preferred_trajectory_id` to avoid that step; it is null for `not_sure`.
+
+Labels of synthetic teachers (programs labelling through the same API, SPEC 3) are told apart by
+their labeler: join `labels.parquet` to `labelers.parquet` on `labeler_id`; a teacher's `profile`
+is `{{"teacher": {{"criterion", "noise", "beta", "eps", "threshold", "threshold_scale", "gamma",
+"skip_threshold", "seed", ...}}}}` (see `docs/teachers.md`).
 
 Load:
 

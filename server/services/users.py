@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from typing import Any
+
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -10,13 +12,18 @@ from server.security import hash_password, verify_password
 from server.services.errors import Conflict
 
 
-def create_user(session: Session, username: str, password: str, role: Role) -> User:
+def create_user(
+    session: Session, username: str, password: str, role: Role, *, profile: dict[str, Any] | None = None
+) -> User:
+    """A new account; ``profile`` is free JSON kept with it (a synthetic teacher's parameters)."""
     password_hash = hash_password(password)  # slow on purpose: before the write lock, not under it
     begin_write(session)
     if users_repo.by_username(session, username) is not None:
         raise Conflict(f"user {username!r} already exists")
     try:
         user = users_repo.add(session, username, password_hash, role)
+        if profile is not None:
+            user.profile = profile
         session.commit()
     except IntegrityError:
         session.rollback()

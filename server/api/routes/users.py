@@ -3,18 +3,28 @@ from __future__ import annotations
 from fastapi import APIRouter, status
 
 from server.api.deps import AdminDep, CurrentUser, SessionDep
+from server.db.models import User
 from server.schemas.users import UserCreate, UserPublic
 from server.services.users import create_user
 
 router = APIRouter(prefix="/api/v1/users", tags=["users"])
 
 
-@router.post("", response_model=UserPublic, status_code=status.HTTP_201_CREATED)
+# ``profile`` is left out of the body when the account has none (humans), as before it existed.
+@router.post(
+    "", response_model=UserPublic, response_model_exclude_none=True, status_code=status.HTTP_201_CREATED
+)
 def add_user(body: UserCreate, session: SessionDep, _admin: AdminDep):
-    user = create_user(session, body.username, body.password, body.role)
-    return UserPublic(id=user.id, username=user.username, role=user.role, active=user.active)
+    user = create_user(session, body.username, body.password, body.role, profile=body.profile)
+    return to_public(user)
 
 
-@router.get("/me", response_model=UserPublic)
+@router.get("/me", response_model=UserPublic, response_model_exclude_none=True)
 def me(user: CurrentUser):
-    return UserPublic(id=user.id, username=user.username, role=user.role, active=user.active)
+    return to_public(user)
+
+
+def to_public(user: User) -> UserPublic:
+    return UserPublic(
+        id=user.id, username=user.username, role=user.role, active=user.active, profile=user.profile
+    )
