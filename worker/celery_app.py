@@ -28,6 +28,7 @@ def make_celery() -> Celery:
             "worker.tasks.ppo",
             "worker.tasks.rm",
             "worker.tasks.iteration",
+            "worker.tasks.evaluation",
         ),
     )
     return app

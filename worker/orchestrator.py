@@ -51,7 +51,7 @@ PHASE_JOB_KIND = {
 STALE_SECONDS = 60.0
 """A running job whose heartbeat (every 5 s) is this old has lost its worker."""
 DEFAULT_MAX_ATTEMPTS = 3
-RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, "sim.collect_trajectories")
+RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, "sim.collect_trajectories", "iteration.evaluate")
 """Job kinds whose task is ``task(target_id, job_id, ...)``: the reaper can send them again."""
 
 
@@ -77,7 +77,12 @@ class _Step:
 def task_args(job: Job, config: dict[str, Any]) -> tuple[Any, ...]:
     """The arguments of the job's Celery task: ``(target_id, job_id, *extra)``."""
     if job.kind == COLLECT:
-        return (job.target_id, job.id, int(config.get("rollouts_per_checkpoint", 5)))
+        return (
+            job.target_id,
+            job.id,
+            int(config.get("rollouts_per_checkpoint", 5)),
+            bool(config.get("collect_deterministic", True)),
+        )
     return (job.target_id, job.id)
 
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import func, or_, select
+from sqlalchemy.orm import Session, aliased
 
 from server.db.models import (
     Batch,
@@ -11,8 +11,10 @@ from server.db.models import (
     Checkpoint,
     Iteration,
     Job,
+    Label,
     Pair,
     Policy,
+    PolicyKind,
     RewardModel,
     Trajectory,
 )
@@ -93,3 +95,167 @@ def reward_model_of(session: Session, iteration_id: int) -> RewardModel | None:
     return session.scalars(
         select(RewardModel).where(RewardModel.iteration_id == iteration_id).order_by(RewardModel.id).limit(1)
     ).first()
+
+
+def batches_of(session: Session, iteration_id: int, purpose: BatchPurpose) -> list[Batch]:
+    return list(
+        session.scalars(
+            select(Batch)
+            .where(Batch.iteration_id == iteration_id, Batch.purpose == purpose)
+            .order_by(Batch.id)
+        )
+    )
+
+
+def eval_batch_of(session: Session, iteration_id: int) -> Batch | None:
+    """The iteration's eval batch (``POST /api/v1/iterations/{id}/evaluate`` makes one at most)."""
+    batches = batches_of(session, iteration_id, BatchPurpose.eval)
+    return batches[0] if batches else None
+
+
+def evaluate_job_of(session: Session, iteration_id: int, kind: str) -> Job | None:
+    return session.scalars(
+        select(Job)
+        .where(Job.iteration_id == iteration_id, Job.kind == kind, Job.target_id == iteration_id)
+        .order_by(Job.id.desc())
+        .limit(1)
+    ).first()
+
+
+def root_original(session: Session, policy: Policy) -> Policy:
+    """The ``original`` policy at the root of ``policy``'s parent chain (itself when original or
+    when the chain ends without one)."""
+    seen: set[int] = set()
+    current = policy
+    while current.kind != PolicyKind.original and current.parent_id is not None and current.id not in seen:
+        seen.add(current.id)
+        parent = session.get(Policy, current.parent_id)
+        if parent is None:
+            break
+        current = parent
+    return current
+
+
+def selected_checkpoint_id(session: Session, policy: Policy) -> int | None:
+    """The checkpoint its iteration collected from (``config.selected_checkpoints``); without a
+    record, the orchestrator's rule: its last kept checkpoint, else its last one."""
+    iteration = session.get(Iteration, policy.iteration_id) if policy.iteration_id is not None else None
+    if iteration is not None:
+        chosen = (iteration.config.get("selected_checkpoints") or {}).get(str(policy.id))
+        if chosen is not None:
+            return int(chosen["checkpoint_id"])
+    own = checkpoints_of(session, [policy.id])
+    kept = [c for c in own if c.kept]
+    return (kept or own)[-1].id if own else None
+
+
+def ready_reward_model(session: Session, iteration: Iteration) -> RewardModel | None:
+    """The RM that judges an iteration's trajectories: its own when ready, else its parent
+    iteration's ready RM (the one that fine-tuned its policies)."""
+    own = reward_model_of(session, iteration.id)
+    if own is not None and own.status == "ready":
+        return own
+    if iteration.parent_id is not None:
+        parent = reward_model_of(session, iteration.parent_id)
+        if parent is not None and parent.status == "ready":
+            return parent
+    return None
+
+
+def chain_ids(session: Session, iteration_id: int) -> list[int]:
+    """The iteration and its ancestors (``parent_id``), newest first."""
+    out: list[int] = []
+    current = by_id(session, iteration_id)
+    while current is not None and current.id not in out:
+        out.append(current.id)
+        current = by_id(session, current.parent_id) if current.parent_id is not None else None
+    return out
+
+
+def labelled_train_tasks(session: Session, iteration_ids: list[int]) -> set[str]:
+    """Tasks of train-batch pairs of these iterations that have at least one label."""
+    if not iteration_ids:
+        return set()
+    return set(
+        session.scalars(
+            select(Pair.task)
+            .join(Batch, Batch.id == Pair.batch_id)
+            .join(Label, Label.pair_id == Pair.id)
+            .where(Batch.iteration_id.in_(iteration_ids), Batch.purpose == BatchPurpose.train)
+            .distinct()
+        )
+    )
+
+
+def eval_label_rows(
+    session: Session, batch_ids: list[int]
+) -> list[tuple[str, int | None, int | None, int, int, int | None]]:
+    """``(task, policy_a, policy_b, trajectory_a_id, trajectory_b_id, preferred_trajectory_id)`` per
+    label on these batches' pairs; repeat and gold pairs left out."""
+    if not batch_ids:
+        return []
+    ta, tb = aliased(Trajectory), aliased(Trajectory)
+    query = (
+        select(
+            Pair.task,
+            ta.policy_id,
+            tb.policy_id,
+            Pair.trajectory_a_id,
+            Pair.trajectory_b_id,
+            Label.preferred_trajectory_id,
+        )
+        .join(Label, Label.pair_id == Pair.id)
+        .join(ta, ta.id == Pair.trajectory_a_id)
+        .join(tb, tb.id == Pair.trajectory_b_id)
+        .where(Pair.batch_id.in_(batch_ids), Pair.repeat_of_id.is_(None), Pair.gold_preferred_id.is_(None))
+        .order_by(Label.id)
+    )
+    return [tuple(row) for row in session.execute(query)]  # type: ignore[misc]
+
+
+def comparison_rows(
+    session: Session, policy_ids: list[int]
+) -> list[tuple[int | None, int | None, int, int, int | None]]:
+    """``(policy_a, policy_b, trajectory_a_id, trajectory_b_id, preferred_trajectory_id)`` per label
+    of train and eval batches on pairs with a trajectory of one of ``policy_ids``; repeat and gold
+    pairs left out."""
+    if not policy_ids:
+        return []
+    ta, tb = aliased(Trajectory), aliased(Trajectory)
+    query = (
+        select(
+            ta.policy_id,
+            tb.policy_id,
+            Pair.trajectory_a_id,
+            Pair.trajectory_b_id,
+            Label.preferred_trajectory_id,
+        )
+        .join(Label, Label.pair_id == Pair.id)
+        .join(Batch, Batch.id == Pair.batch_id)
+        .join(ta, ta.id == Pair.trajectory_a_id)
+        .join(tb, tb.id == Pair.trajectory_b_id)
+        .where(
+            Batch.purpose.in_((BatchPurpose.train, BatchPurpose.eval)),
+            Pair.repeat_of_id.is_(None),
+            Pair.gold_preferred_id.is_(None),
+            or_(ta.policy_id.in_(policy_ids), tb.policy_id.in_(policy_ids)),
+        )
+        .order_by(Label.id)
+    )
+    return [tuple(row) for row in session.execute(query)]  # type: ignore[misc]
+
+
+def pair_trajectory_ids(session: Session, batch_ids: list[int]) -> list[int]:
+    """Every trajectory shown in these batches' pairs."""
+    if not batch_ids:
+        return []
+    rows = session.execute(
+        select(Pair.trajectory_a_id, Pair.trajectory_b_id).where(Pair.batch_id.in_(batch_ids))
+    )
+    return sorted({t for row in rows for t in row})
+
+
+def trajectories_by_ids(session: Session, ids: list[int]) -> list[Trajectory]:
+    if not ids:
+        return []
+    return list(session.scalars(select(Trajectory).where(Trajectory.id.in_(ids)).order_by(Trajectory.id)))

@@ -70,6 +70,8 @@ class IterationCreate(BaseModel):
     finetune: dict[str, Any] = Field(default_factory=dict)
     """FinetuneRewardConfig of a later iteration (variant, alpha, ...)."""
     rollouts_per_checkpoint: int = Field(default=5, ge=1, le=100)
+    collect_deterministic: bool = True
+    """Roll out the policy's mean action (True) or sample from it, as in training (False)."""
     pairs_per_batch: int = Field(default=100, ge=1, le=100_000)
     """Pairs in the iteration's train batch, spread over the tasks."""
     labels_per_pair: int = Field(default=1, ge=1, le=50)
@@ -149,3 +151,33 @@ class IterationDetail(IterationPublic):
 class IterationsPublic(BaseModel):
     data: list[IterationPublic]
     count: int
+
+
+EVALUATE_FIELDS = ("labels_per_pair", "pairs_per_task")
+
+
+class EvaluateRequest(BaseModel):
+    """Body of ``POST /api/v1/iterations/{id}/evaluate`` (optional): the eval batch's size."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    pairs_per_task: int | None = Field(default=None, ge=1, le=100_000)
+    """At most this many (fine-tuned, original) pairs per task, spread over the seeds; all when null."""
+    labels_per_pair: int | None = Field(default=None, ge=1, le=50)
+    """Labels wanted per pair; the iteration's ``labels_per_pair`` when null."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, values: Any) -> Any:
+        if isinstance(values, dict):
+            _check_keys("evaluate", values, frozenset(EVALUATE_FIELDS))
+        return values
+
+
+class EvaluateAccepted(BaseModel):
+    iteration_id: int
+    batch_id: int
+    """The eval batch: pairs (fine-tuned trajectory, original trajectory) for the labeling page."""
+    size: int
+    job_id: int
+    """The ``iteration.evaluate`` job (RM scores, diversity, t-SNE) that fills the report."""

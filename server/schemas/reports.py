@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from pydantic import BaseModel
+from pydantic import BaseModel, ConfigDict, Field
 
 
 class LabelerQuality(BaseModel):
@@ -25,3 +25,161 @@ class LabelQualityReport(BaseModel):
     pairs_with_two_or_more_labels: int
     krippendorff_alpha: float | None
     """Nominal alpha over (a better, b better, not sure) on pairs with at least two labels."""
+
+
+# --- The iteration report: GET /api/v1/reports/{iteration_id} (server/services/reports.py) ---------
+#
+# Shares are fractions in [0, 1]; a group without labels has ``labels == 0`` and null shares. Every
+# number that needs the worker's analysis (RM scores, diversity) is null / empty until
+# ``evaluation.analysed`` is true.
+
+
+class ReportIteration(BaseModel):
+    id: int
+    index: int
+    status: str
+    phase: str | None
+    parent_id: int | None
+    tasks: list[str]
+
+
+class ReportRewardModel(BaseModel):
+    """The iteration's own reward model (trained on its labels) and its validation numbers."""
+
+    id: int
+    status: str
+    val_accuracy: float | None
+    """Validation accuracy on decisive pairs (``metrics.val_pair_accuracy``)."""
+    val_loss: float | None
+    """Bradley-Terry loss on the validation windows."""
+    labels: int | None
+    """Labels it trained on (all train labels so far; ``metrics.data.labels``)."""
+    pairs: int | None
+    """Distinct labelled pairs with at least one window (``metrics.data.pairs``)."""
+    windows: int | None
+    """Aligned window pairs built from them (``metrics.data.windows``)."""
+
+
+class LabelCount(BaseModel):
+    """Labels in / wanted over a batch's pairs (repeat pairs excluded). JSON keys ``in`` and ``wanted``."""
+
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+    in_: int = Field(alias="in")
+    wanted: int
+
+
+class ReportLabels(BaseModel):
+    train: LabelCount
+    """The iteration's train batch (before it exists: 0 of ``pairs_per_batch * labels_per_pair``)."""
+    eval: LabelCount | None
+    """The eval batch of ``POST /api/v1/iterations/{id}/evaluate``; null before it."""
+
+
+class ReportEvaluation(BaseModel):
+    batch_id: int
+    size: int
+    """Pairs in the eval batch."""
+    job_id: int | None
+    """The ``iteration.evaluate`` job that scores trajectories with the RM and measures diversity."""
+    job_status: str | None
+    reward_model_id: int | None
+    """The RM that scored the trajectories (the iteration's own when ready, else its parent's)."""
+    analysed: bool
+    """True once the job wrote ``iteration.results.evaluation``."""
+
+
+class PreferenceShares(BaseModel):
+    """Shares of eval labels: Policy+RM preferred / Original preferred / Not Sure."""
+
+    policy_rm: float | None
+    original: float | None
+    not_sure: float | None
+    labels: int
+
+
+class TaskPreference(PreferenceShares):
+    task: str
+    seen: bool
+    """True when the RM that fine-tuned the policies was trained on labels of this task."""
+
+
+class PreferenceTable(BaseModel):
+    """SPEC 2.7 preference table over the eval batch (repeat and gold pairs excluded)."""
+
+    tasks: list[TaskPreference]
+    seen: PreferenceShares
+    unseen: PreferenceShares
+    total: PreferenceShares
+    reward_model_id: int | None = None
+    """The fine-tuning RM whose training labels define seen / unseen (null: every task unseen)."""
+
+
+class SuccessStats(BaseModel):
+    """Mean and population std (ddof 0) over seeds of the selected checkpoints' success rates."""
+
+    mean: float | None
+    std: float | None
+    seeds: int
+    """Policies (seeds) with a measured success rate."""
+
+
+class TaskSuccess(BaseModel):
+    task: str
+    original: SuccessStats
+    finetuned: SuccessStats | None
+    """Null for an iteration without RM-fine-tuned policies (iteration 1)."""
+
+
+class PolicyConsistency(BaseModel):
+    """c_HF of one policy beside its RM score (SPEC 2.7 consistency figure)."""
+
+    policy_id: int
+    task: str
+    kind: str
+    iteration_id: int | None
+    c_hf: float | None
+    """In [-1, 1]: (wins - losses) / decisive comparisons; null without a decisive comparison."""
+    comparisons: int
+    """M: decisive labels (Not Sure left out) on pairs with one trajectory of this policy."""
+    rm_score: float | None
+    """Mean over the policy's trajectories of the mean per-step r_HF; null until analysed."""
+
+
+class SetConsistency(BaseModel):
+    """c_HF of a policy set (task, kind): comparisons of its trajectories against any other policy's."""
+
+    task: str
+    kind: str
+    c_hf: float | None
+    comparisons: int
+    rm_score: float | None
+    """Mean of its policies' RM scores; null until analysed."""
+
+
+class DiversityRow(BaseModel):
+    """Mean pairwise distance between trajectories of different policies of one set (worker/reports/diversity.py)."""
+
+    task: str
+    kind: str
+    mean_pairwise_distance: float | None
+    """Null with fewer than two policies."""
+    policies: int
+    trajectories: int
+    tsne_path: str | None
+    """Artifact-store path of the task's t-SNE PNG (both kinds, coloured by policy)."""
+
+
+class IterationReport(BaseModel):
+    iteration: ReportIteration
+    reward_model: ReportRewardModel | None
+    labels: ReportLabels
+    evaluation: ReportEvaluation | None
+    preference: PreferenceTable
+    success: list[TaskSuccess]
+    consistency: list[PolicyConsistency]
+    consistency_sets: list[SetConsistency]
+    diversity: list[DiversityRow]
+    labelers: LabelQualityReport
+    """The label-quality report of ``GET /api/v1/reports/labelers`` (all labels); agreement between
+    labelers is its ``krippendorff_alpha``."""

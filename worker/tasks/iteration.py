@@ -17,10 +17,9 @@ from celery.signals import task_postrun, worker_ready
 from server.artifacts import ArtifactStore
 from server.config import get_settings
 from server.db.models import Job
-from server.db.session import Database
 from server.jobs import send_now
 from worker.celery_app import app
-from worker.jobs import tracked_job
+from worker.jobs import tracked_job, worker_database
 from worker.orchestrator import COLLECT, RESENDABLE, advance_iteration, reap_stale_jobs, tick
 
 ITERATION_POLL_SECONDS = get_settings().iteration_poll_seconds
@@ -39,7 +38,7 @@ def _send(name: str, *args: Any) -> None:
 @app.task(name="iteration.advance", acks_late=True)
 def advance(iteration_id: int) -> dict[str, object]:
     """Reap this iteration's stale jobs, then move it as far as its rows allow."""
-    db = Database(get_settings())
+    db = worker_database()
     try:
         reaped = reap_stale_jobs(db, _send, stale_seconds=STALE_JOB_SECONDS, iteration_id=iteration_id)
         phase = advance_iteration(db, iteration_id, _send)
@@ -51,7 +50,7 @@ def advance(iteration_id: int) -> dict[str, object]:
 @app.task(name="iteration.tick", acks_late=True)
 def poll() -> dict[str, object]:
     """Reap every stale job and advance every unfinished iteration."""
-    db = Database(get_settings())
+    db = worker_database()
     try:
         return {str(k): v for k, v in tick(db, _send, stale_seconds=STALE_JOB_SECONDS).items()}
     finally:
@@ -59,15 +58,20 @@ def poll() -> dict[str, object]:
 
 
 @app.task(name=COLLECT, acks_late=True)
-def collect(checkpoint_id: int, job_id: int | None = None, num_rollouts: int = 5) -> dict[str, object]:
-    """Roll out a checkpoint ``num_rollouts`` times; rendering is the orchestrator's next phase."""
+def collect(
+    checkpoint_id: int, job_id: int | None = None, num_rollouts: int = 5, deterministic: bool = True
+) -> dict[str, object]:
+    """Roll out a checkpoint ``num_rollouts`` times (mean action, or sampled); rendering is the
+    orchestrator's next phase."""
     from worker.policies import collect_checkpoint
 
     settings = get_settings()
-    db = Database(settings)
+    db = worker_database(settings)
     try:
         with tracked_job(db, COLLECT, checkpoint_id, job_id=job_id):
-            ids = collect_checkpoint(db, ArtifactStore(settings.artifacts_dir), checkpoint_id, num_rollouts)
+            ids = collect_checkpoint(
+                db, ArtifactStore(settings.artifacts_dir), checkpoint_id, num_rollouts, deterministic
+            )
         return {"checkpoint_id": checkpoint_id, "trajectory_ids": ids}
     finally:
         db.dispose()
@@ -83,7 +87,7 @@ def _advance_after_job(sender: Any = None, args: Any = None, kwargs: Any = None,
         job_id = args[1]
     if job_id is None:
         return
-    db = Database(get_settings())
+    db = worker_database()
     try:
         with db.session() as session:
             job = session.get(Job, int(job_id))

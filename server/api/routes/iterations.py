@@ -4,6 +4,8 @@ from fastapi import APIRouter, status
 
 from server.api.deps import AdminDep, SessionDep, SettingsDep
 from server.schemas.iterations import (
+    EvaluateAccepted,
+    EvaluateRequest,
     IterationCreate,
     IterationCreated,
     IterationDetail,
@@ -47,3 +49,19 @@ def advance_iteration(iteration_id: int, session: SessionDep, settings: Settings
     """End labeling early: the reward model trains on the labels that are in."""
     service.advance(session, settings, iteration_id)
     return service.detail(session, iteration_id)
+
+
+@router.post(
+    PREFIX + "/{iteration_id}/evaluate", response_model=EvaluateAccepted, status_code=status.HTTP_202_ACCEPTED
+)
+def evaluate_iteration(
+    iteration_id: int,
+    session: SessionDep,
+    settings: SettingsDep,
+    admin: AdminDep,
+    body: EvaluateRequest | None = None,
+):
+    """Make the iteration's eval batch (RM-fine-tuned vs original trajectories, labelled on the same
+    page) and send the analysis job (RM scores, diversity, t-SNE) that the report reads. A second
+    call returns the same batch and job."""
+    return service.evaluate(session, settings, iteration_id, body, created_by_id=admin.id)
