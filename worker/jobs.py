@@ -16,9 +16,17 @@ from dataclasses import dataclass, field
 
 from sqlalchemy import select, update
 
+from server.config import Settings, get_settings
 from server.db.base import utcnow
 from server.db.models import Job, JobStatus
 from server.db.session import Database
+
+
+def worker_database(settings: Settings | None = None) -> Database:
+    """The database as a task sees it: on SQLite every transaction begins as a writer, so that a
+    task's read-then-write waits for the API's label commits instead of failing (see Database)."""
+    return Database(settings or get_settings(), immediate_transactions=True)
+
 
 HEARTBEAT_SECONDS = 5.0
 PROGRESS_MIN_INTERVAL = 0.5

@@ -17,7 +17,11 @@ from server.config import Settings
 WRITE_OPTION = "dexprefs_write"
 
 
-def create_db_engine(url: str, *, sqlite_synchronous: str = "NORMAL", pool_size: int = 20) -> Engine:
+def create_db_engine(
+    url: str, *, sqlite_synchronous: str = "NORMAL", pool_size: int = 20, immediate_transactions: bool = False
+) -> Engine:
+    """``immediate_transactions`` (SQLite only): every transaction begins as a writer (see
+    :class:`Database`)."""
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
         return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True)
@@ -49,7 +53,7 @@ def create_db_engine(url: str, *, sqlite_synchronous: str = "NORMAL", pool_size:
         # A deferred transaction that reads and then writes cannot wait for a concurrent writer in
         # WAL mode (SQLITE_BUSY_SNAPSHOT fails at once); BEGIN IMMEDIATE takes the write lock up
         # front and waits on busy_timeout instead.
-        immediate = conn.get_execution_options().get(WRITE_OPTION, False)
+        immediate = immediate_transactions or conn.get_execution_options().get(WRITE_OPTION, False)
         conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
     return engine
@@ -103,10 +107,22 @@ def _release_write_lock(session: Session, transaction: SessionTransaction) -> No
 
 
 class Database:
-    """The engine and session factory of one process."""
+    """The engine and session factory of one process.
 
-    def __init__(self, settings: Settings) -> None:
-        self.engine = create_db_engine(settings.database_url, sqlite_synchronous=settings.sqlite_synchronous)
+    ``immediate_transactions`` is for worker processes on SQLite: their code reads a row and then
+    writes it in many small sessions, and a deferred transaction that does so while the API
+    commits labels fails at once with "database is locked" (SQLITE_BUSY_SNAPSHOT) instead of
+    waiting. Beginning every transaction as a writer makes it wait on busy_timeout; worker
+    sessions are short, so the API's writers wait milliseconds. The API keeps deferred
+    transactions and marks its read-then-write ones with :func:`begin_write`.
+    """
+
+    def __init__(self, settings: Settings, *, immediate_transactions: bool = False) -> None:
+        self.engine = create_db_engine(
+            settings.database_url,
+            sqlite_synchronous=settings.sqlite_synchronous,
+            immediate_transactions=immediate_transactions,
+        )
         self.sessions = make_session_factory(self.engine)
 
     @contextmanager

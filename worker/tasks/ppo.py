@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from server.artifacts import ArtifactStore
 from server.config import get_settings
-from server.db.session import Database
 from worker.celery_app import app
-from worker.jobs import tracked_job
+from worker.jobs import tracked_job, worker_database
 from worker.policies import train_policy_row
 
 
@@ -14,7 +13,7 @@ from worker.policies import train_policy_row
 def train_policy(policy_id: int, job_id: int | None = None) -> dict[str, int]:
     """Train one policy of a set (Alg. 1), resuming from its last checkpoint when run again."""
     settings = get_settings()
-    db = Database(settings)
+    db = worker_database(settings)
     try:
         with tracked_job(db, "ppo.train_policy", policy_id, job_id=job_id) as job:
             iteration = train_policy_row(

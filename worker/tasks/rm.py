@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from server.artifacts import ArtifactStore
 from server.config import get_settings
-from server.db.session import Database
 from worker.celery_app import app
-from worker.jobs import tracked_job
+from worker.jobs import tracked_job, worker_database
 from worker.reward_models import train_reward_model_row
 
 
@@ -14,7 +13,7 @@ from worker.reward_models import train_reward_model_row
 def train(reward_model_id: int, job_id: int | None = None) -> dict[str, object]:
     """Train a reward model on all labels so far; resumes from its checkpoint when run again."""
     settings = get_settings()
-    db = Database(settings)
+    db = worker_database(settings)
     try:
         with tracked_job(db, "rm.train", reward_model_id, job_id=job_id) as job:
             return train_reward_model_row(

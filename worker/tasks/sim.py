@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from server.artifacts import ArtifactStore
 from server.config import get_settings
-from server.db.session import Database
 from worker.celery_app import app
-from worker.jobs import tracked_job
+from worker.jobs import tracked_job, worker_database
 from worker.rendering import render_stored_trajectory
 
 
@@ -14,7 +13,7 @@ from worker.rendering import render_stored_trajectory
 def render_trajectory(trajectory_id: int, job_id: int | None = None) -> dict[str, object]:
     """Render a stored trajectory's clip; a clip that exists is not rendered again."""
     settings = get_settings()
-    db = Database(settings)
+    db = worker_database(settings)
     try:
         with tracked_job(db, "sim.render_trajectory", trajectory_id, job_id=job_id) as job:
             outcome = render_stored_trajectory(
@@ -39,7 +38,7 @@ def collect_trajectories(checkpoint_id: int, job_id: int | None = None) -> dict[
     from worker.policies import collect_checkpoint
 
     settings = get_settings()
-    db = Database(settings)
+    db = worker_database(settings)
     try:
         with tracked_job(db, "sim.collect_trajectories", checkpoint_id, job_id=job_id):
             ids = collect_checkpoint(db, ArtifactStore(settings.artifacts_dir), checkpoint_id)

@@ -8,14 +8,14 @@ import socket
 from sqlalchemy import text
 
 from server.config import get_settings
-from server.db.session import Database
 from worker.celery_app import app
+from worker.jobs import worker_database
 
 
 @app.task(name="system.ping")
 def ping() -> dict[str, object]:
     settings = get_settings()
-    database = Database(settings)
+    database = worker_database(settings)
     try:
         with database.engine.connect() as connection:
             revision = connection.execute(text("SELECT version_num FROM alembic_version")).scalar()
