@@ -1,5 +1,6 @@
 // The iterations dashboard: refresh the progress bars from GET /api/v1/iterations (the page's
-// session cookie authenticates the call). A new iteration reloads the page to get its row.
+// session cookie authenticates the call). A new iteration, or one whose status changed (a finished
+// RM brings its validation accuracy), reloads the page to get its row from the server.
 (() => {
   "use strict";
   const REFRESH_MS = 3000;
@@ -9,7 +10,8 @@
   function update(iteration) {
     const row = table.querySelector(`tr[data-iteration="${iteration.id}"]`);
     if (!row) return false;
-    row.querySelector('[data-field="status"]').textContent = iteration.status;
+    const status = row.querySelector('[data-field="status"]');
+    if (status.textContent !== iteration.status) return false;
     row.querySelector('[data-field="phase"]').textContent = iteration.phase || "–";
     row.querySelector('[data-field="error"]').textContent = iteration.error || "";
     for (const p of iteration.progress) {
@@ -19,6 +21,9 @@
       bar.max = Math.max(p.total, 1);
       bar.value = p.current;
       cell.querySelector("span").textContent = `${p.current} / ${p.total}`;
+      if (p.phase === "labeling") {
+        row.querySelector('[data-field="train-labels"]').textContent = `${p.current} / ${p.total}`;
+      }
     }
     return true;
   }

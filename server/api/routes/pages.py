@@ -1,7 +1,9 @@
-"""HTML pages: login and the labeling page (templates and JS from frontend/)."""
+"""HTML pages: login, the labeling page and the admin dashboard (templates and JS from frontend/)."""
 
 from __future__ import annotations
 
+import html
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -9,12 +11,15 @@ from fastapi import APIRouter, Form, Request, status
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 
-from server.api.deps import SESSION_COOKIE, OptionalUser, SessionDep, SettingsDep
+from server.api.deps import SESSION_COOKIE, ArtifactStoreDep, OptionalUser, SessionDep, SettingsDep
 from server.db.models import Role, User
 from server.schemas.iterations import PHASES
 from server.security import create_access_token
+from server.services import dashboard
 from server.services import iterations as iterations_service
+from server.services.errors import NotFound
 from server.services.quality import label_quality
+from server.services.reports import iteration_report
 from server.services.users import authenticate
 
 TEMPLATES = Jinja2Templates(directory=Path(__file__).resolve().parents[3] / "frontend" / "templates")
@@ -91,21 +96,62 @@ def _safe_next(target: str) -> str:
     return target if target.startswith("/") and not target.startswith("//") else "/label"
 
 
-def _admin_page(request: Request, user: User | None, template: str, context: dict[str, object]) -> Response:
-    """Admin pages: log in first (back here afterwards); labelers get 403."""
+def _admin_page(
+    request: Request, user: User | None, template: str, context: Callable[[], dict[str, object]]
+) -> Response:
+    """Admin pages: log in first (back here afterwards); labelers get 403. The context is built only
+    once the user is let in."""
     if user is None:
         return RedirectResponse(f"/login?next={request.url.path}", status_code=status.HTTP_303_SEE_OTHER)
     if user.role != Role.admin:
         return HTMLResponse("<h1>403</h1><p>Admins only.</p>", status_code=status.HTTP_403_FORBIDDEN)
-    return TEMPLATES.TemplateResponse(request, template, {"user": user, **context})
+    try:
+        values = context()
+    except NotFound as exc:
+        body = f'<h1>404</h1><p>{html.escape(exc.message)}.</p><p><a href="/admin">Iterations</a></p>'
+        return HTMLResponse(body, status_code=status.HTTP_404_NOT_FOUND)
+    return TEMPLATES.TemplateResponse(request, template, {"user": user, **values})
 
 
 @router.get("/admin", response_class=HTMLResponse)
 def iterations_page(request: Request, user: OptionalUser, session: SessionDep):
-    context = {"iterations": iterations_service.listed(session), "phases": PHASES[:-1]}
+    def context() -> dict[str, object]:
+        listed = iterations_service.listed(session)
+        return {
+            "iterations": listed,
+            "phases": PHASES[:-1],
+            "summaries": dashboard.summaries(session, listed),
+        }
+
     return _admin_page(request, user, "admin.html", context)
+
+
+@router.get("/admin/iterations/{iteration_id}", response_class=HTMLResponse)
+def iteration_page(
+    request: Request, iteration_id: int, user: OptionalUser, session: SessionDep, store: ArtifactStoreDep
+):
+    """One iteration: live phase progress and jobs, labels and throughput, the RM, learning curves
+    and the report (preference, success, consistency, diversity and t-SNE)."""
+
+    def context() -> dict[str, object]:
+        detail = iterations_service.detail(session, iteration_id)
+        report = iteration_report(session, iteration_id)
+        tsne = {}
+        for row in report.diversity:
+            if row.tsne_path and row.task not in tsne and store.exists(row.tsne_path):
+                tsne[row.task] = store.path(row.tsne_path).stat().st_mtime_ns  # a new file, a new URL
+        return {
+            "it": detail,
+            "report": report,
+            "throughput": dashboard.throughput(session, iteration_id),
+            "curves_etag": dashboard.learning_curves_etag(session, iteration_id),
+            "consistency_etag": dashboard.consistency_etag(dashboard.consistency_points(report.consistency)),
+            "tsne": tsne,
+        }
+
+    return _admin_page(request, user, "admin_iteration.html", context)
 
 
 @router.get("/admin/labelers", response_class=HTMLResponse)
 def labelers_page(request: Request, user: OptionalUser, session: SessionDep):
-    return _admin_page(request, user, "admin_labelers.html", {"report": label_quality(session)})
+    return _admin_page(request, user, "admin_labelers.html", lambda: {"report": label_quality(session)})
