@@ -419,6 +419,8 @@ def simulate(
             settings = _settings()
             migrate()
             admin_name, admin_password, teacher_password = _simulation_accounts(settings)
+            # SIGTERM unwinds like Ctrl-C, so the server and the workers started here stop too.
+            signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
             with embedded_services(out / "logs", free_port(), workers) as base_url:
                 console.print(f"server at {base_url}; logs in {out / 'logs'}")
                 run(base_url, admin_name, admin_password, teacher_password)

@@ -20,7 +20,7 @@ again up to the retry limit, then marked failed with the reason.
 from __future__ import annotations
 
 import random
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any
@@ -235,15 +235,25 @@ def _rendering(step: _Step) -> bool:
 
 
 def sample_pairs(
-    trajectories: list[tuple[int, str, int]], tasks: list[str], n_pairs: int, seed: int
+    trajectories: list[tuple[int, str, int]],
+    tasks: list[str],
+    n_pairs: int,
+    seed: int,
+    previous: Sequence[tuple[int, str, int]] = (),
 ) -> list[tuple[str, int, int]]:
     """``n_pairs`` pairs ``(task, a, b)`` of the same task and different policies from
-    ``(trajectory_id, task, policy_id)`` rows, spread evenly over the tasks, without repeats."""
+    ``(trajectory_id, task, policy_id)`` rows, spread evenly over the tasks, without repeats.
+
+    ``previous`` (the parent iteration's rows) adds candidates ``(new, previous)``, never two
+    previous ones: the RM then also learns how the fine-tuned policies compare with the policies
+    they came from, which is where an exploited RM is wrong."""
     rng = random.Random(seed)
     candidates: dict[str, list[tuple[int, int]]] = {}
     for task in tasks:
         rows = [(tid, pid) for tid, t, pid in trajectories if t == task]
+        old = [(tid, pid) for tid, t, pid in previous if t == task]
         candidates[task] = [(a, b) for i, (a, pa) in enumerate(rows) for b, pb in rows[i + 1 :] if pa != pb]
+        candidates[task] += [(a, b) for a, pa in rows for b, pb in old if pa != pb]
         rng.shuffle(candidates[task])
     pairs: list[tuple[str, int, int]] = []
     while len(pairs) < n_pairs and any(candidates.values()):
@@ -254,14 +264,25 @@ def sample_pairs(
     return pairs
 
 
+def _rows(trajectories: list[Any]) -> list[tuple[int, str, int]]:
+    return [(t.id, t.task, t.policy_id) for t in trajectories if t.policy_id is not None]
+
+
 def _labeling(step: _Step) -> bool:
     iteration = step.iteration
     batch = repo.train_batch_of(step.session, iteration.id)
     if batch is None:
-        trajectories = repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step))
-        rows = [(t.id, t.task, t.policy_id) for t in trajectories if t.policy_id is not None]
+        rows = _rows(repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step)))
+        previous: list[tuple[int, str, int]] = []
+        if step.config.get("compare_with_parent") and iteration.parent_id is not None:
+            parent = repo.by_id(step.session, iteration.parent_id)
+            assert parent is not None
+            selected = parent.config.get("selected_checkpoints", {}).values()
+            previous = _rows(
+                repo.trajectories_of_checkpoints(step.session, [int(v["checkpoint_id"]) for v in selected])
+            )
         pairs = sample_pairs(
-            rows, list(step.config["tasks"]), int(step.config["pairs_per_batch"]), iteration.id
+            rows, list(step.config["tasks"]), int(step.config["pairs_per_batch"]), iteration.id, previous
         )
         if not pairs:
             raise IterationFailed("no pair of trajectories of the same task and different policies")

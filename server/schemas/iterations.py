@@ -74,6 +74,9 @@ class IterationCreate(BaseModel):
     """Roll out the policy's mean action (True) or sample from it, as in training (False)."""
     pairs_per_batch: int = Field(default=100, ge=1, le=100_000)
     """Pairs in the iteration's train batch, spread over the tasks."""
+    compare_with_parent: bool = False
+    """A later iteration's train pairs may also pair a new trajectory with one of the parent
+    iteration's (other policy, same task), so the RM learns how fine-tuning changed the motion."""
     labels_per_pair: int = Field(default=1, ge=1, le=50)
     rm: dict[str, Any] = Field(default_factory=dict)
     """RMTrainConfig of the iteration's reward model (plus ``ensemble_size``)."""

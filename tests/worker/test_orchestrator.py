@@ -285,3 +285,11 @@ def test_sample_pairs_spreads_over_tasks_and_never_pairs_a_policy_with_itself():
     assert sorted(pairs) == [("A", 1, 3), ("A", 2, 3), ("B", 4, 5), ("B", 4, 6)]
     assert [t for t, _, _ in sample_pairs(rows, ["A", "B"], 3, seed=1)].count("A") == 2
     assert sample_pairs([(1, "A", 10), (2, "A", 10)], ["A"], 3, seed=0) == []
+
+
+def test_sample_pairs_with_the_parent_pairs_new_with_old_but_never_old_with_old():
+    new = [(1, "A", 10), (2, "A", 11)]
+    old = [(7, "A", 20), (8, "A", 21), (9, "B", 22)]
+    pairs = sample_pairs(new, ["A"], 100, seed=0, previous=old)
+    assert sorted((a, b) for _, a, b in pairs) == [(1, 2), (1, 7), (1, 8), (2, 7), (2, 8)]
+    assert sample_pairs(new, ["A"], 100, seed=0) == [("A", 1, 2)]

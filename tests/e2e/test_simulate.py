@@ -1,0 +1,102 @@
+"""``dexprefs simulate`` end to end from a fresh database: a server and a worker process, an
+oracle teacher labelling through the HTTP API, two iterations with evaluation, a report folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import ROOT
+
+TINY = {
+    "tasks": ["HandOver"],
+    "seeds_per_task": 3,
+    "ppo": {
+        "num_envs": 8, "total_iterations": 10, "checkpoint_every": 10, "eval_episodes": 2,
+        "keep_success_threshold": 0.0, "actor_hidden": [32, 32], "critic_hidden": [32, 32],
+        "variant": "diversity",
+    },
+    "finetune_ppo": {"total_iterations": 20, "variant": "none"},
+    "rollouts_per_checkpoint": 6,
+    "collect_deterministic": False,
+    "pairs_per_batch": 60,
+    "compare_with_parent": True,
+    "labels_per_pair": 1,
+    "rm": {"max_steps": 600, "batch_size": 1024, "eval_every": 100},
+    "finetune": {"alpha": 1.0, "adaptive_c": False},
+}  # fmt: skip
+CRITERION = "action_magnitude"
+
+
+def _report(out, k):
+    return json.loads((out / f"iteration-{k}" / "report.json").read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
+    config = tmp_path / "simulate.json"
+    teacher = f"name=oracle,criterion={CRITERION}"
+    config.write_text(json.dumps({"iterations": 2, "teachers": [teacher], "iteration": TINY}))
+    env = {k: v for k, v in os.environ.items() if not k.startswith("DEXPREFS_")} | {
+        "DEXPREFS_DATABASE_URL": f"sqlite:///{tmp_path / 'dexprefs.sqlite'}",
+        "DEXPREFS_BROKER_URL": f"sqla+sqlite:///{tmp_path / 'broker.sqlite'}",
+        "DEXPREFS_RESULT_BACKEND": f"db+sqlite:///{tmp_path / 'results.sqlite'}",
+        "DEXPREFS_ARTIFACTS_DIR": str(tmp_path / "artifacts"),
+    }
+    out = tmp_path / "report"
+    command = [sys.executable, "-m", "dexprefs.cli", "simulate", "--config", str(config), "--out", str(out)]
+    # Its own session, so that a timeout also stops the server and the workers it started.
+    process = subprocess.Popen(
+        command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        _, stderr = process.communicate(timeout=570)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        _, stderr = process.communicate(timeout=60)
+        pytest.fail("dexprefs simulate took over 570 s:\n" + stderr[-3000:])
+    run = subprocess.CompletedProcess(command, process.returncode, "", stderr)
+    logs = "".join(p.read_text()[-3000:] for p in (out / "logs").glob("*.log")) if out.exists() else ""
+    assert run.returncode == 0, run.stderr[-4000:] + logs
+
+    summary = json.loads((out / "summary.json").read_text())
+    first, second = summary["iterations"]
+    assert second["parent_id"] == first["iteration_id"]
+    for record in (first, second):
+        # Every pair that was served got its label, through the API, from the teacher.
+        assert record["unlabelled_pairs"] == []
+        assert record["labels"]["train"]["in"] == record["labels"]["train"]["wanted"] == 60
+        assert record["reward_model"]["status"] == "ready"
+        assert record["teachers"]["oracle"]["rm_heldout_pairs"] >= 20
+    assert first["reward_model"]["id"] != second["reward_model"]["id"]
+    # The first RM learned the teacher's criterion on pairs it never saw labelled (seen: 89-91 %).
+    assert first["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.8, first["teachers"]["oracle"]
+    # The second is judged on the fine-tuned policies too, which exploited the first RM (their RM
+    # score rose while the criterion got worse, docs/results.md): it is right well above chance
+    # (seen: 73.5 %) but not above 80 %, and the fine-tuned set does not yet beat the originals.
+    assert second["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.6, second["teachers"]["oracle"]
+    assert first["labels"]["eval"] is None  # iteration 1 trained originals only
+    evaluated = second["labels"]["eval"]
+    assert evaluated["in"] == evaluated["wanted"] > 0
+    assert second["preference"]["total"]["labels"] == evaluated["in"]
+
+    # The criterion is measured for both policy sets of every task, from the exported arrays.
+    by_set = {(r["task"], r["kind"]): r for r in second["teachers"]["oracle"]["criterion_by_set"]}
+    for task in TINY["tasks"]:
+        assert (
+            by_set[(task, "rm_finetuned")]["trajectories"] == by_set[(task, "original")]["trajectories"] == 18
+        )
+    # The compare-with-parent pairs gave the originals comparisons against the fine-tuned set.
+    assert any(r["kind"] == "original" and r["comparisons"] > 0 for r in _report(out, 2)["consistency_sets"])
+
+    for name in ("summary.md", "rm_accuracy.png", "preference.png", "criteria.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "iteration-2" / "report.json").exists()
+    assert "Policy+RM" in (out / "summary.md").read_text()
