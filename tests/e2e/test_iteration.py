@@ -28,11 +28,11 @@ TINY_PPO = {
     "variant": "diversity",
 }
 BODY = {
-    "tasks": ["HandOver"],
+    "tasks": ["HandOver", "CatchUnderarm"],
     "seeds_per_task": 2,
     "ppo": TINY_PPO,
     "rollouts_per_checkpoint": 2,
-    "pairs_per_batch": 3,
+    "pairs_per_batch": 4,
     "labels_per_pair": 1,
     "rm": {"max_steps": 40, "batch_size": 256, "eval_every": 20},
     "finetune": {"alpha": 0.2},
@@ -113,7 +113,7 @@ def _one_iteration_and_the_start_of_the_next(client, admin, labeler, log):
     marks["to_labeling"] = time.monotonic() - started
 
     answered = 0
-    while answered < 3:
+    while answered < 4:
         shown = client.get("/api/v1/pairs/next", headers=labeler.headers)
         assert shown.status_code == 200, shown.text
         pair = shown.json()
@@ -129,7 +129,7 @@ def _one_iteration_and_the_start_of_the_next(client, admin, labeler, log):
     kinds = sorted({job["kind"] for job in detail["jobs"]})
     assert kinds == ["iteration.collect", "ppo.train_policy", "rm.train", "sim.render_trajectory"]
     assert all(job["status"] == "succeeded" for job in detail["jobs"])
-    assert len([j for j in detail["jobs"] if j["kind"] == "sim.render_trajectory"]) == 4
+    assert len([j for j in detail["jobs"] if j["kind"] == "sim.render_trajectory"]) == 8
     rms = client.get("/api/v1/reward-models", headers=admin.headers).json()
     assert [rm["status"] for rm in rms] == ["ready"]
 
@@ -140,7 +140,7 @@ def _one_iteration_and_the_start_of_the_next(client, admin, labeler, log):
     marks["next_to_collecting"] = time.monotonic() - started - marks["to_done"]
     assert child["parent_id"] == iteration_id and child["index"] == 2
     trained = [j for j in child["jobs"] if j["kind"] == "ppo.train_policy"]
-    assert len(trained) == 2 and all(j["status"] == "succeeded" for j in trained)
+    assert len(trained) == 4 and all(j["status"] == "succeeded" for j in trained)
     assert client.post(f"/api/v1/iterations/{second}/cancel", headers=admin.headers).status_code == 200
     print("tiny iteration wall clock (s):", {k: round(v, 1) for k, v in marks.items()})
     busy: dict[str, float] = {}
@@ -206,17 +206,22 @@ def test_the_same_iteration_on_redis_with_a_sim_worker_and_a_train_worker(
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_a_worker_killed_during_ppo_leaves_the_job_to_be_sent_again(settings, admin, tmp_path):
+def test_a_worker_killed_during_ppo_leaves_the_job_to_be_sent_again(settings, make_user, admin, tmp_path):
     from server.app import create_app
 
     live, env = _environment(settings, tmp_path, DEXPREFS_STALE_JOB_SECONDS="12")
+    labeler = make_user("labeler")
     log = tmp_path / "worker.log"
     beat = _celery(env, log, "beat", "-s", str(tmp_path / "beat-schedule"), "--loglevel", "INFO")
     first = _celery(env, log, *WORKER)
     second = None
     app = create_app(live)
     # Long enough (a few seconds) that the kill lands mid-run; checkpoints every 4 to resume from.
-    body = BODY | {"ppo": TINY_PPO | {"total_iterations": 40, "checkpoint_every": 4}}
+    body = BODY | {
+        "tasks": ["HandOver"],
+        "pairs_per_batch": 2,
+        "ppo": TINY_PPO | {"total_iterations": 40, "checkpoint_every": 4},
+    }
     try:
         with TestClient(app) as client:
             iteration_id = client.post("/api/v1/iterations", headers=admin.headers, json=body).json()["id"]
@@ -232,12 +237,18 @@ def test_a_worker_killed_during_ppo_leaves_the_job_to_be_sent_again(settings, ad
             assert next(j for j in job if j["id"] == killed["id"])["status"] == "running"  # left behind
             second = _celery(env, log, *WORKER)
 
-            done = lambda d: d["phase"] in ("collecting", "rendering", "labeling")  # noqa: E731
-            detail = _wait(client, admin.headers, iteration_id, done, 180, log)
+            labeling = lambda d: d["phase"] == "labeling"  # noqa: E731
+            detail = _wait(client, admin.headers, iteration_id, labeling, 180, log)
             job = next(j for j in detail["jobs"] if j["id"] == killed["id"])
             assert job["status"] == "succeeded" and job["attempts"] == 2
             assert "heartbeat stopped" in job["message"]
-            client.post(f"/api/v1/iterations/{iteration_id}/cancel", headers=admin.headers)
+            # ... and the iteration still completes.
+            for _ in range(2):
+                pair = client.get("/api/v1/pairs/next", headers=labeler.headers).json()
+                label = {"pair_id": pair["pair_id"], "choice": "right", "client_token": uuid.uuid4().hex}
+                assert client.post("/api/v1/labels", headers=labeler.headers, json=label).status_code == 201
+            detail = _wait(client, admin.headers, iteration_id, lambda d: d["status"] == "done", 120, log)
+            assert all(j["status"] == "succeeded" for j in detail["jobs"])
     finally:
         app.state.db.dispose()
         _stop(*(p for p in (second, first, beat) if p is not None))
