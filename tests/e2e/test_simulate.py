@@ -28,7 +28,7 @@ TINY = {
     "compare_with_parent": True,
     "labels_per_pair": 1,
     "rm": {"max_steps": 600, "batch_size": 1024, "eval_every": 100},
-    "finetune": {"alpha": 1.0, "adaptive_c": False},
+    "finetune": {"alpha": 0.2},  # the paper's r_task + 0.2 * c * r_HF; stronger weights exploit the RM
 }  # fmt: skip
 CRITERION = "action_magnitude"
 
@@ -76,12 +76,12 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         assert record["reward_model"]["status"] == "ready"
         assert record["teachers"]["oracle"]["rm_heldout_pairs"] >= 20
     assert first["reward_model"]["id"] != second["reward_model"]["id"]
-    # The first RM learned the teacher's criterion on pairs it never saw labelled (seen: 89-91 %).
-    assert first["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.8, first["teachers"]["oracle"]
-    # The second is judged on the fine-tuned policies too, which exploited the first RM (their RM
-    # score rose while the criterion got worse, docs/results.md): it is right well above chance
-    # (seen: 73.5 %) but not above 80 %, and the fine-tuned set does not yet beat the originals.
-    assert second["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.6, second["teachers"]["oracle"]
+    # Each RM learned the teacher's criterion on pairs it never saw labelled (seen: 84.9 %, 81.6 %);
+    # the second is also judged on the fine-tuned trajectories and their pairs with the originals.
+    for record in (first, second):
+        assert record["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.8, record["teachers"]["oracle"]
+    # Not asserted: that the fine-tuned set beats the originals on the criterion. At this budget
+    # it does not (-0.442 vs -0.431); see docs/results.md for why.
     assert first["labels"]["eval"] is None  # iteration 1 trained originals only
     evaluated = second["labels"]["eval"]
     assert evaluated["in"] == evaluated["wanted"] > 0
