@@ -33,12 +33,20 @@ def for_pair(session: Session, pair_id: int, *, lock: bool = False) -> Lease | N
 
 
 def candidate_pairs(
-    session: Session, labeler_id: int, now: datetime, limit: int, exclude: Sequence[int] = ()
+    session: Session,
+    labeler_id: int,
+    now: datetime,
+    limit: int,
+    exclude: Sequence[int] = (),
+    *,
+    lock: bool = True,
 ) -> list[tuple[int, int]]:
     """Open pairs this labeler may take: ``(pair_id, labels_missing)``, most labels missing first.
 
     Never a pair this labeler labelled, never a pair another labeler holds an unexpired lease on,
-    never another labeler's repeat pair, never a pair before its ``not_before``.
+    never another labeler's repeat pair, never a pair before its ``not_before``. With ``lock``
+    (PostgreSQL) rows that a concurrent acquire has locked are skipped, so an empty answer may
+    only mean "all busy for a moment"; ``lock=False`` tells the two apart.
     """
     labelled_by_me = exists().where(and_(Label.pair_id == Pair.id, Label.labeler_id == labeler_id))
     held_by_other = exists().where(
@@ -53,10 +61,11 @@ def candidate_pairs(
         # Both keys descending so that one backward scan of ix_pair_queue serves the query.
         .order_by(Pair.labels_missing.desc(), Pair.id.desc())
         .limit(limit)
+    )
+    if lock:
         # PostgreSQL: concurrent labelers skip each other's candidates instead of queueing on
         # (and deadlocking over) the same lease rows; SQLite has one writer and ignores this.
-        .with_for_update(skip_locked=True, of=Pair)
-    )
+        query = query.with_for_update(skip_locked=True, of=Pair)
     return [(row[0], row[1]) for row in session.execute(query)]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
@@ -20,6 +21,7 @@ from server.services.errors import Conflict, NotFound, ServiceError
 
 CANDIDATES_PER_TRY = 16
 ACQUIRE_ROUNDS = 4
+BUSY_RETRY_SECONDS = 0.01
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,11 @@ def next_pair(
     for _ in range(ACQUIRE_ROUNDS):
         candidates = leases_repo.candidate_pairs(session, labeler_id, now, CANDIDATES_PER_TRY, exclude)
         if not candidates:
+            if leases_repo.candidate_pairs(session, labeler_id, now, 1, exclude, lock=False):
+                # Open pairs exist, all locked by concurrent acquires (their transactions last
+                # milliseconds): look again rather than tell this labeler nothing is left.
+                time.sleep(BUSY_RETRY_SECONDS)
+                continue
             session.commit()
             return None
         rng.shuffle(candidates)
