@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from collections import defaultdict
 from collections.abc import Iterable
 from datetime import datetime, timedelta
@@ -64,18 +63,10 @@ class IterationSummary(BaseModel):
     val_accuracy: float | None
 
 
-def _finite(value: Any) -> float | None:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        return None
-    return number if math.isfinite(number) else None
-
-
 def val_accuracy(metrics: dict[str, Any] | None) -> float | None:
     """The RM's validation accuracy as the report states it (``metrics.val_pair_accuracy``: the
     preferred trajectory gets the higher mean reward); ``None`` before training."""
-    return _finite((metrics or {}).get("val_pair_accuracy"))
+    return plots.finite((metrics or {}).get("val_pair_accuracy"))
 
 
 def _iteration(session: Session, iteration_id: int) -> Iteration:
@@ -252,7 +243,7 @@ def consistency_etag(points: list[plots.ConsistencyPoint]) -> str | None:
     usable = [
         [p.policy_id, p.task, p.kind, p.c_hf, p.rm_score]
         for p in points
-        if _finite(p.c_hf) is not None and _finite(p.rm_score) is not None
+        if plots.finite(p.c_hf) is not None and plots.finite(p.rm_score) is not None
     ]
     if not usable:
         return None

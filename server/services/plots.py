@@ -69,7 +69,8 @@ class ConsistencyPoint:
     rm_score: float | None
 
 
-def _finite(value: Any) -> float | None:
+def finite(value: Any) -> float | None:
+    """``value`` as a float, or None when it is missing, not a number, NaN or infinite."""
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -137,7 +138,7 @@ def learning_curves_png(
                 xs, ys = [], []
                 for step, value in zip(curve.steps, series, strict=False):
                     xs.append(step + curve.offset)
-                    number = _finite(value)
+                    number = finite(value)
                     ys.append(math.nan if number is None else number)
                 if not any(not math.isnan(y) for y in ys):
                     continue
@@ -206,7 +207,7 @@ def consistency_png(points: Sequence[ConsistencyPoint]) -> bytes:
     usable = [
         (p, x, y)
         for p in points
-        if (x := _finite(p.rm_score)) is not None and (y := _finite(p.c_hf)) is not None
+        if (x := finite(p.rm_score)) is not None and (y := finite(p.c_hf)) is not None
     ]
     if not usable:
         raise NoData("no consistency points yet: the evaluation has not been analysed")
