@@ -256,6 +256,25 @@ class LiveServer:
 
 
 @pytest.fixture
+def settings_env(settings, monkeypatch) -> Iterator[None]:
+    """The test's settings as ``DEXPREFS_*`` variables, for code that reads ``get_settings()``
+    (the CLI, Celery tasks called directly); its cache is cleared before and after."""
+    from server.config import get_settings
+
+    for key, value in {
+        "DEXPREFS_DATABASE_URL": settings.database_url,
+        "DEXPREFS_BROKER_URL": settings.broker_url,
+        "DEXPREFS_RESULT_BACKEND": settings.result_backend,
+        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
+        "DEXPREFS_SECRET_KEY": settings.secret_key,
+    }.items():
+        monkeypatch.setenv(key, value)
+    get_settings.cache_clear()
+    yield
+    get_settings.cache_clear()
+
+
+@pytest.fixture
 def live_server(settings) -> Iterator[LiveServer]:
     """A real uvicorn process on the test database (for concurrency, kill and browser tests)."""
     port = free_port()

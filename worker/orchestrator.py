@@ -33,6 +33,7 @@ from server.db.models import BatchPurpose, Iteration, Job, JobStatus, Policy, Po
 from server.db.session import Database, begin_write
 from server.repositories import batches as batches_repo
 from server.repositories import iterations as repo
+from worker.evaluation import EVALUATE
 
 Send = Callable[..., None]
 """``send(task_name, *args)``: sends a Celery task by name (``server.jobs.send_now`` in workers)."""
@@ -51,7 +52,7 @@ PHASE_JOB_KIND = {
 STALE_SECONDS = 60.0
 """A running job whose heartbeat (every 5 s) is this old has lost its worker."""
 DEFAULT_MAX_ATTEMPTS = 3
-RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, "sim.collect_trajectories", "iteration.evaluate")
+RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, "sim.collect_trajectories", EVALUATE)
 """Job kinds whose task is ``task(target_id, job_id, ...)``: the reaper can send them again."""
 
 
@@ -375,7 +376,8 @@ def reap_stale_jobs(
     now: datetime | None = None,
 ) -> list[Reaped]:
     """Send again (or, past the retry limit, fail with the reason) every running job whose heartbeat
-    stopped more than ``stale_seconds`` ago. Jobs of iterations that are not running are left alone."""
+    stopped more than ``stale_seconds`` ago. Jobs of iterations that are not running are left alone,
+    except the evaluation job of a done iteration."""
     cutoff = (now or utcnow()) - timedelta(seconds=stale_seconds)
     reaped: list[Reaped] = []
     outbox: list[tuple[str, tuple[Any, ...]]] = []
@@ -388,7 +390,10 @@ def reap_stale_jobs(
             query = query.where(Job.iteration_id == iteration_id)
         for job in session.scalars(query.order_by(Job.id)):
             iteration = session.get(Iteration, job.iteration_id) if job.iteration_id else None
-            if iteration is not None and iteration.status != "running":
+            # An iteration that stopped wants nothing more, except the evaluation of a done one:
+            # that job runs after the iteration is done.
+            evaluating = job.kind == EVALUATE and iteration is not None and iteration.status == "done"
+            if iteration is not None and iteration.status != "running" and not evaluating:
                 continue
             config = iteration.config if iteration is not None else {}
             limit = int(config.get("max_attempts", DEFAULT_MAX_ATTEMPTS))

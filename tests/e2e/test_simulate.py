@@ -22,12 +22,12 @@ TINY = {
         "variant": "diversity",
     },
     "finetune_ppo": {"total_iterations": 20, "variant": "none"},
-    "rollouts_per_checkpoint": 6,
+    "rollouts_per_checkpoint": 10,
     "collect_deterministic": False,
-    "pairs_per_batch": 60,
+    "pairs_per_batch": 120,
     "compare_with_parent": True,
     "labels_per_pair": 1,
-    "rm": {"max_steps": 600, "batch_size": 1024, "eval_every": 100},
+    "rm": {"max_steps": 1000, "batch_size": 1024, "eval_every": 100},
     "finetune": {"alpha": 0.2},  # the paper's r_task + 0.2 * c * r_HF; stronger weights exploit the RM
 }  # fmt: skip
 CRITERION = "action_magnitude"
@@ -72,16 +72,19 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
     for record in (first, second):
         # Every pair that was served got its label, through the API, from the teacher.
         assert record["unlabelled_pairs"] == []
-        assert record["labels"]["train"]["in"] == record["labels"]["train"]["wanted"] == 60
+        assert (
+            record["labels"]["train"]["in"] == record["labels"]["train"]["wanted"] == TINY["pairs_per_batch"]
+        )
         assert record["reward_model"]["status"] == "ready"
         assert record["teachers"]["oracle"]["rm_heldout_pairs"] >= 20
     assert first["reward_model"]["id"] != second["reward_model"]["id"]
-    # Each RM learned the teacher's criterion on pairs it never saw labelled (seen: 84.9 %, 81.6 %);
+    # Each RM learned the teacher's criterion on pairs it never saw labelled (seen: 89.2 % of 315,
+    # 84.2 % of 1530; with 6 rollouts and 60 pairs it was 77-85 % of 93 and failed CI once);
     # the second is also judged on the fine-tuned trajectories and their pairs with the originals.
     for record in (first, second):
         assert record["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.8, record["teachers"]["oracle"]
     # Not asserted: that the fine-tuned set beats the originals on the criterion. At this budget
-    # it does not (-0.442 vs -0.431); see docs/results.md for why.
+    # it does not (-0.443 vs -0.430); see docs/results.md for why.
     assert first["labels"]["eval"] is None  # iteration 1 trained originals only
     evaluated = second["labels"]["eval"]
     assert evaluated["in"] == evaluated["wanted"] > 0
@@ -91,7 +94,9 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
     by_set = {(r["task"], r["kind"]): r for r in second["teachers"]["oracle"]["criterion_by_set"]}
     for task in TINY["tasks"]:
         assert (
-            by_set[(task, "rm_finetuned")]["trajectories"] == by_set[(task, "original")]["trajectories"] == 18
+            by_set[(task, "rm_finetuned")]["trajectories"]
+            == by_set[(task, "original")]["trajectories"]
+            == 3 * TINY["rollouts_per_checkpoint"]
         )
     # The compare-with-parent pairs gave the originals comparisons against the fine-tuned set.
     assert any(r["kind"] == "original" and r["comparisons"] > 0 for r in _report(out, 2)["consistency_sets"])

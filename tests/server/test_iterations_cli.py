@@ -7,25 +7,13 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from server.config import get_settings
-
 
 @pytest.fixture
-def cli(settings, monkeypatch):
+def cli(settings_env):
     from dexprefs.cli import app
 
-    for key, value in {
-        "DEXPREFS_DATABASE_URL": settings.database_url,
-        "DEXPREFS_BROKER_URL": settings.broker_url,
-        "DEXPREFS_RESULT_BACKEND": settings.result_backend,
-        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
-        "DEXPREFS_SECRET_KEY": settings.secret_key,
-    }.items():
-        monkeypatch.setenv(key, value)
-    get_settings.cache_clear()
     runner = CliRunner()
-    yield lambda *args: runner.invoke(app, list(args))
-    get_settings.cache_clear()
+    return lambda *args: runner.invoke(app, list(args))
 
 
 def test_start_status_cancel(cli, tmp_path):

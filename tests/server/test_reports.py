@@ -18,7 +18,6 @@ from sqlalchemy import select
 from typer.testing import CliRunner
 
 from server.artifacts import ArtifactStore
-from server.config import get_settings
 from server.db.base import utcnow
 from server.db.models import (
     Batch,
@@ -512,7 +511,7 @@ def test_report_of_a_first_iteration_and_errors(client, admin, db, settings, mak
 # --- dexprefs report ID -----------------------------------------------------------------------------
 
 
-def test_cli_report(db, settings, make_user, monkeypatch, sent):
+def test_cli_report(db, settings, make_user, settings_env, sent):
     from dexprefs.cli import app
     from server.services.iterations import evaluate
 
@@ -520,28 +519,16 @@ def test_cli_report(db, settings, make_user, monkeypatch, sent):
     with db.session() as session:
         batch_id = evaluate(session, settings, loop.it2).batch_id
     label_the_loop(db, loop, batch_id, make_user("labeler").id)
-    for key, value in {
-        "DEXPREFS_DATABASE_URL": settings.database_url,
-        "DEXPREFS_BROKER_URL": settings.broker_url,
-        "DEXPREFS_RESULT_BACKEND": settings.result_backend,
-        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
-        "DEXPREFS_SECRET_KEY": settings.secret_key,
-    }.items():
-        monkeypatch.setenv(key, value)
-    get_settings.cache_clear()
     runner = CliRunner()
-    try:
-        shown = runner.invoke(app, ["report", str(loop.it2)], terminal_width=200)
-        assert shown.exit_code == 0, shown.output
-        needles = ("Preference", "HandOver", "50.0%", "unseen", "0.700 ± 0.100 (2 seeds)", "c_HF", "-0.500")
-        for needle in needles:
-            assert needle in shown.stdout, shown.stdout
-        raw = runner.invoke(app, ["report", str(loop.it2), "--json"])
-        assert raw.exit_code == 0, raw.output
-        parsed = json.loads(raw.stdout)
-        assert parsed["preference"]["seen"]["labels"] == 4 and parsed["labels"]["eval"]["in"] == 7
-        missing = runner.invoke(app, ["report", "999"])
-        assert missing.exit_code == 1 and "iteration 999 does not exist" in missing.output
-        assert len(missing.output.strip().splitlines()) == 1
-    finally:
-        get_settings.cache_clear()
+    shown = runner.invoke(app, ["report", str(loop.it2)], terminal_width=200)
+    assert shown.exit_code == 0, shown.output
+    needles = ("Preference", "HandOver", "50.0%", "unseen", "0.700 ± 0.100 (2 seeds)", "c_HF", "-0.500")
+    for needle in needles:
+        assert needle in shown.stdout, shown.stdout
+    raw = runner.invoke(app, ["report", str(loop.it2), "--json"])
+    assert raw.exit_code == 0, raw.output
+    parsed = json.loads(raw.stdout)
+    assert parsed["preference"]["seen"]["labels"] == 4 and parsed["labels"]["eval"]["in"] == 7
+    missing = runner.invoke(app, ["report", "999"])
+    assert missing.exit_code == 1 and "iteration 999 does not exist" in missing.output
+    assert len(missing.output.strip().splitlines()) == 1

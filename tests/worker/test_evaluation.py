@@ -8,7 +8,6 @@ import torch
 from sqlalchemy import select
 
 from server.artifacts import ArtifactStore
-from server.config import get_settings
 from server.db.models import Iteration, Job, JobStatus, RewardModel, Trajectory
 from server.services.iterations import evaluate
 from server.services.reports import iteration_report
@@ -125,25 +124,13 @@ def test_without_its_own_rm_the_parents_rm_scores(db, settings, evaluated):
         evaluate_iteration(db, store, loop.it2)
 
 
-def test_the_celery_task_runs_as_its_job_row(db, settings, evaluated, monkeypatch):
+def test_the_celery_task_runs_as_its_job_row(db, evaluated, settings_env):
     loop, _, accepted = evaluated
-    for key, value in {
-        "DEXPREFS_DATABASE_URL": settings.database_url,
-        "DEXPREFS_BROKER_URL": settings.broker_url,
-        "DEXPREFS_RESULT_BACKEND": settings.result_backend,
-        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
-        "DEXPREFS_SECRET_KEY": settings.secret_key,
-    }.items():
-        monkeypatch.setenv(key, value)
-    get_settings.cache_clear()
-    try:
-        from worker.orchestrator import RESENDABLE
-        from worker.tasks.evaluation import evaluate as task
+    from worker.orchestrator import RESENDABLE
+    from worker.tasks.evaluation import evaluate as task
 
-        assert task.name in RESENDABLE
-        result = task(loop.it2, accepted.job_id)
-    finally:
-        get_settings.cache_clear()
+    assert task.name in RESENDABLE
+    result = task(loop.it2, accepted.job_id)
     assert result["reward_model_id"] == loop.rm2 and result["trajectories"] > 0
     with db.session() as session:
         job = session.get(Job, accepted.job_id)
