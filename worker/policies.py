@@ -40,7 +40,9 @@ FINETUNE_KEYS = ("finetune", "reward_model_id")
 """Policy config keys that describe the fine-tuning reward; every other key is a PPOConfig field."""
 
 
-def _reward_hook(db: Database, store: ArtifactStore, policy: Policy, num_envs: int, init_from: Path | None) -> Any:
+def _reward_hook(
+    db: Database, store: ArtifactStore, policy: Policy, num_envs: int, init_from: Path | None
+) -> Any:
     """The reward transform of a fine-tuned policy (eq. rm_obj1 and the two baselines), or None."""
     if "finetune" not in policy.config and "reward_model_id" not in policy.config:
         return None

@@ -131,7 +131,9 @@ def test_a_first_iteration_goes_through_every_phase(db, make_user):
 
     assert advance_iteration(db, iteration_id, send) == "collecting"
     collect = send.take()
-    assert [name for name, _ in collect] == ["iteration.collect"] * 4 and all(a[2] == 2 and a[3] is True for _, a in collect)
+    assert [name for name, _ in collect] == ["iteration.collect"] * 4 and all(
+        a[2] == 2 and a[3] is True for _, a in collect
+    )
     with db.session() as session:
         row = session.get(Iteration, iteration_id)
         selected = row.config["selected_checkpoints"]

@@ -18,9 +18,16 @@ pytestmark = pytest.mark.skipif(not hasattr(sim, "make"), reason="sim has no tas
 def test_tiny_budget_raises_task_reward_on_catch_over2underarm(tmp_path: Path) -> None:
     # 60 iterations x 32 envs x 16 steps = 30720 env steps; small nets, running normalisation.
     cfg = PPOConfig(
-        task="CatchOver2Underarm", num_envs=32, rollout_steps=16, total_iterations=60, seed=0,
-        actor_hidden=(64, 64), critic_hidden=(64, 64), normalize_obs=True,
-        checkpoint_every=60, eval_episodes=0,
+        task="CatchOver2Underarm",
+        num_envs=32,
+        rollout_steps=16,
+        total_iterations=60,
+        seed=0,
+        actor_hidden=(64, 64),
+        critic_hidden=(64, 64),
+        normalize_obs=True,
+        checkpoint_every=60,
+        eval_episodes=0,
     )
     res = train_policy(cfg, tmp_path)
     reward = [m["task_reward"] for m in res.metrics]
@@ -36,8 +43,15 @@ def test_collect_on_handover_gives_sim_arrays_and_a_report(tmp_path: Path) -> No
     agents = [Agent(env.obs_dim, env.act_dim, actor_hidden=(16,), critic_hidden=(16,)) for _ in range(2)]
     paths, ids = [], []
     for k, agent in enumerate(agents):
-        rows = collect_trajectories(agent, "HandOver", tmp_path / f"p{k}", num_rollouts=2,
-                                    deterministic=False, seed=k, metadata={"policy_id": k})
+        rows = collect_trajectories(
+            agent,
+            "HandOver",
+            tmp_path / f"p{k}",
+            num_rollouts=2,
+            deterministic=False,
+            seed=k,
+            metadata={"policy_id": k},
+        )
         for r in rows:
             with np.load(r["path"]) as f:
                 H = r["length"]

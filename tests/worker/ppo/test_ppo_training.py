@@ -196,11 +196,16 @@ def test_bootstrap_truncated_adds_discounted_final_value_on_time_outs(
 
 
 def test_init_from_a_checkpoint_starts_a_new_run_from_its_weights(tmp_path: Path, toy_factory) -> None:  # type: ignore[no-untyped-def]
-    first = train_policy(tiny(total_iterations=2, normalize_obs=True), tmp_path / "a", env_factory=toy_factory)
+    first = train_policy(
+        tiny(total_iterations=2, normalize_obs=True), tmp_path / "a", env_factory=toy_factory
+    )
     rows: list[dict[str, Any]] = []
     second = train_policy(
-        tiny(total_iterations=0, normalize_obs=True), tmp_path / "b", env_factory=toy_factory,
-        init_from=first.checkpoints[-1], on_metrics=rows.append,
+        tiny(total_iterations=0, normalize_obs=True),
+        tmp_path / "b",
+        env_factory=toy_factory,
+        init_from=first.checkpoints[-1],
+        on_metrics=rows.append,
     )
     assert rows == [] and second.iteration == 0
     a, b = first.agent.state_dict(), second.agent.state_dict()
@@ -213,5 +218,7 @@ def test_adaptive_lr_stays_in_bounds_and_kl_is_reported(tmp_path: Path, toy_fact
     assert all(1e-5 <= lr <= 1e-2 for lr in lrs)
     assert len(set(lrs)) > 1  # the schedule moved
     assert all(m["kl"] >= 0.0 for m in res.metrics)
-    fixed = train_policy(tiny(total_iterations=2, adaptive_lr=False), tmp_path / "fixed", env_factory=toy_factory)
+    fixed = train_policy(
+        tiny(total_iterations=2, adaptive_lr=False), tmp_path / "fixed", env_factory=toy_factory
+    )
     assert [m["lr"] for m in fixed.metrics] == [3e-4, 3e-4]
