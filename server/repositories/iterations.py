@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from sqlalchemy import func, or_, select
+from typing import Any
+
+from sqlalchemy import Select, func, or_, select
 from sqlalchemy.orm import Session, aliased
 
 from server.db.models import (
@@ -187,13 +189,9 @@ def labelled_train_tasks(session: Session, iteration_ids: list[int]) -> set[str]
     )
 
 
-def eval_label_rows(
-    session: Session, batch_ids: list[int]
-) -> list[tuple[str, int | None, int | None, int, int, int | None]]:
-    """``(task, policy_a, policy_b, trajectory_a_id, trajectory_b_id, preferred_trajectory_id)`` per
-    label on these batches' pairs; repeat and gold pairs left out."""
-    if not batch_ids:
-        return []
+def _decisive_pair_labels(*conditions: Any) -> tuple[Select[Any], Any, Any]:
+    """Labels joined to their pair and both trajectories, repeat and gold pairs left out, in label
+    order; also the two trajectory aliases (``a``, ``b``) for the caller's columns and filters."""
     ta, tb = aliased(Trajectory), aliased(Trajectory)
     query = (
         select(
@@ -207,9 +205,20 @@ def eval_label_rows(
         .join(Label, Label.pair_id == Pair.id)
         .join(ta, ta.id == Pair.trajectory_a_id)
         .join(tb, tb.id == Pair.trajectory_b_id)
-        .where(Pair.batch_id.in_(batch_ids), Pair.repeat_of_id.is_(None), Pair.gold_preferred_id.is_(None))
+        .where(Pair.repeat_of_id.is_(None), Pair.gold_preferred_id.is_(None), *conditions)
         .order_by(Label.id)
     )
+    return query, ta, tb
+
+
+def eval_label_rows(
+    session: Session, batch_ids: list[int]
+) -> list[tuple[str, int | None, int | None, int, int, int | None]]:
+    """``(task, policy_a, policy_b, trajectory_a_id, trajectory_b_id, preferred_trajectory_id)`` per
+    label on these batches' pairs; repeat and gold pairs left out."""
+    if not batch_ids:
+        return []
+    query, _, _ = _decisive_pair_labels(Pair.batch_id.in_(batch_ids))
     return [tuple(row) for row in session.execute(query)]  # type: ignore[misc]
 
 
@@ -221,28 +230,12 @@ def comparison_rows(
     pairs left out."""
     if not policy_ids:
         return []
-    ta, tb = aliased(Trajectory), aliased(Trajectory)
-    query = (
-        select(
-            ta.policy_id,
-            tb.policy_id,
-            Pair.trajectory_a_id,
-            Pair.trajectory_b_id,
-            Label.preferred_trajectory_id,
-        )
-        .join(Label, Label.pair_id == Pair.id)
-        .join(Batch, Batch.id == Pair.batch_id)
-        .join(ta, ta.id == Pair.trajectory_a_id)
-        .join(tb, tb.id == Pair.trajectory_b_id)
-        .where(
-            Batch.purpose.in_((BatchPurpose.train, BatchPurpose.eval)),
-            Pair.repeat_of_id.is_(None),
-            Pair.gold_preferred_id.is_(None),
-            or_(ta.policy_id.in_(policy_ids), tb.policy_id.in_(policy_ids)),
-        )
-        .order_by(Label.id)
+    query, ta, tb = _decisive_pair_labels()
+    query = query.join(Batch, Batch.id == Pair.batch_id).where(
+        Batch.purpose.in_((BatchPurpose.train, BatchPurpose.eval)),
+        or_(ta.policy_id.in_(policy_ids), tb.policy_id.in_(policy_ids)),
     )
-    return [tuple(row) for row in session.execute(query)]  # type: ignore[misc]
+    return [tuple(row[1:]) for row in session.execute(query)]  # type: ignore[misc]
 
 
 def pair_trajectory_ids(session: Session, batch_ids: list[int]) -> list[int]:

@@ -5,7 +5,7 @@ from datetime import datetime
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from server.db.models import Label, Pair, User
+from server.db.models import Batch, Label, Pair, User
 
 
 def by_client_token(session: Session, labeler_id: int, client_token: str) -> Label | None:
@@ -46,9 +46,10 @@ def counts_for(session: Session, labeler_id: int, since: datetime) -> tuple[int,
     return int(row[0]), int(row[1])
 
 
-def quality_rows(session: Session) -> list[tuple]:
+def quality_rows(session: Session, iteration_id: int | None = None) -> list[tuple]:
     """Per label: ``(labeler_id, username, pair_id, repeat_of_id, gold_preferred_id, trajectory_a_id,
-    choice, preferred_trajectory_id, watch_ms)``, for the label-quality report."""
+    choice, preferred_trajectory_id, watch_ms)``, for the label-quality report; all labels, or
+    those on pairs of the batches of ``iteration_id``."""
     query = (
         select(
             Label.labeler_id,
@@ -65,4 +66,6 @@ def quality_rows(session: Session) -> list[tuple]:
         .join(User, User.id == Label.labeler_id)
         .order_by(Label.id)
     )
+    if iteration_id is not None:
+        query = query.join(Batch, Batch.id == Pair.batch_id).where(Batch.iteration_id == iteration_id)
     return [tuple(row) for row in session.execute(query)]

@@ -181,5 +181,5 @@ class IterationReport(BaseModel):
     consistency_sets: list[SetConsistency]
     diversity: list[DiversityRow]
     labelers: LabelQualityReport
-    """The label-quality report of ``GET /api/v1/reports/labelers`` (all labels); agreement between
-    labelers is its ``krippendorff_alpha``."""
+    """The label-quality report of ``GET /api/v1/reports/labelers`` over this iteration's batches
+    (train and eval, repeats included); agreement between labelers is its ``krippendorff_alpha``."""

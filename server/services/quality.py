@@ -53,8 +53,9 @@ def krippendorff_alpha(outcomes_per_pair: list[list[int]]) -> float | None:
     return float(krippendorff.alpha(value_counts=counts, level_of_measurement="nominal"))
 
 
-def label_quality(session: Session) -> LabelQualityReport:
-    rows = labels_repo.quality_rows(session)
+def label_quality(session: Session, iteration_id: int | None = None) -> LabelQualityReport:
+    """Per-labeler quality and agreement over all labels, or over one iteration's batches."""
+    rows = labels_repo.quality_rows(session, iteration_id)
     tallies: dict[int, _Tally] = {}
     first_answer: dict[tuple[int, int], int] = {}  # (labeler, pair) -> outcome, originals only
     by_pair: dict[int, list[tuple[int, int]]] = defaultdict(list)  # pair -> [(labeler, outcome)]

@@ -278,5 +278,5 @@ def iteration_report(session: Session, iteration_id: int) -> IterationReport:
         consistency=consistency,
         consistency_sets=consistency_sets,
         diversity=[DiversityRow.model_validate(row) for row in analysis.get("diversity") or []],
-        labelers=label_quality(session),
+        labelers=label_quality(session, iteration.id),
     )

@@ -460,7 +460,13 @@ def test_report_preference_success_and_consistency_against_hand_counts(
     assert sets[("CatchUnderarm", "original")] == (1.0, 1)
     assert sets[("CatchUnderarm", "rm_finetuned")] == (-1.0, 1)
     assert report["diversity"] == []
-    assert report["labelers"] == client.get("/api/v1/reports/labelers", headers=admin.headers).json()
+    # Labeler quality over this iteration's batches: its train label and the eight eval-batch labels
+    # (repeat and gold included), not iteration 1's four; the global report has all thirteen.
+    (mine,) = report["labelers"]["labelers"]
+    assert mine["labels"] == 9 and mine["repeats"] == 1 and mine["self_consistency"] == 0.0
+    assert mine["gold_labels"] == 1 and mine["gold_accuracy"] == 1.0
+    (everything,) = client.get("/api/v1/reports/labelers", headers=admin.headers).json()["labelers"]
+    assert everything["labels"] == 13 and everything["username"] == mine["username"]
 
 
 def test_report_after_the_analysis_has_rm_scores_and_diversity(client, admin, db, settings, sent):
