@@ -2,16 +2,39 @@
 
 from __future__ import annotations
 
-from celery import Celery
+import logging
+from typing import Any
+
+from celery import Celery, Task
 from kombu import Exchange, Queue
 
 from server.config import get_settings
 from server.jobs import queue_for
+from worker.jobs import JobNotClaimed
+
+logger = logging.getLogger(__name__)
+
+
+class SkipsDuplicateMessages(Task):
+    """A message whose job already succeeded or runs elsewhere ends as ``{"skipped": reason}``:
+    with late acks a broker may redeliver a message the reaper has already sent again."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().__call__(*args, **kwargs)
+        except JobNotClaimed as exc:
+            logger.info("%s skipped: %s", self.name, exc)
+            return {"skipped": str(exc)}
 
 
 def make_celery() -> Celery:
     settings = get_settings()
-    app = Celery("dexprefs", broker=settings.broker_url, backend=settings.result_backend)
+    app = Celery(
+        "dexprefs",
+        broker=settings.broker_url,
+        backend=settings.result_backend,
+        task_cls=SkipsDuplicateMessages,
+    )
     app.conf.update(
         task_queues=tuple(Queue(name, Exchange(name), routing_key=name) for name in ("sim", "train")),
         task_default_queue="sim",

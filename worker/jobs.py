@@ -30,6 +30,14 @@ def worker_database(settings: Settings | None = None) -> Database:
 
 HEARTBEAT_SECONDS = 5.0
 PROGRESS_MIN_INTERVAL = 0.5
+LIVE_HEARTBEAT_SECONDS = 3 * HEARTBEAT_SECONDS
+"""A running job whose heartbeat is younger than this has a live worker: a second message for it
+(a broker redelivery beside a reaper re-send) must not start the same work alongside."""
+
+
+class JobNotClaimed(Exception):
+    """A duplicate message: its job already succeeded, or a live worker is running it. The Celery
+    task base class turns this into a skipped result instead of a failure."""
 
 
 @dataclass
@@ -65,7 +73,9 @@ def _claim(
     db: Database, kind: str, target_id: int | None, job_id: int | None, iteration_id: int | None
 ) -> int:
     with db.session() as session:
-        job = session.get(Job, job_id) if job_id is not None else None
+        # Row locks (PostgreSQL) so that of two messages for one job exactly one claims it; worker
+        # transactions on SQLite begin as writers, which serialises them (worker_database).
+        job = session.get(Job, job_id, with_for_update=True) if job_id is not None else None
         if job is None:
             job = session.scalars(
                 select(Job)
@@ -75,7 +85,13 @@ def _claim(
                     Job.status.in_([JobStatus.queued, JobStatus.running]),
                 )
                 .order_by(Job.id)
+                .with_for_update()
             ).first()
+        if job is not None:
+            reason = _why_not_claimable(job)
+            if reason is not None:
+                session.rollback()
+                raise JobNotClaimed(reason)
         if job is None:
             job = Job(
                 kind=kind, target_id=target_id, iteration_id=iteration_id, status=JobStatus.queued, attempts=0
@@ -90,6 +106,16 @@ def _claim(
         job.error = None
         session.commit()
         return job.id
+
+
+def _why_not_claimable(job: Job) -> str | None:
+    if job.status == JobStatus.succeeded:
+        return f"job {job.id} ({job.kind} {job.target_id}) already succeeded; nothing to do"
+    if job.status == JobStatus.running and job.heartbeat_at is not None:
+        age = (utcnow() - job.heartbeat_at).total_seconds()
+        if age < LIVE_HEARTBEAT_SECONDS:
+            return f"job {job.id} ({job.kind} {job.target_id}) is running on a live worker (heartbeat {age:.1f} s ago)"
+    return None
 
 
 def _finish(db: Database, job_id: int, status: JobStatus, error: str | None) -> None:
@@ -114,7 +140,10 @@ def tracked_job(
     iteration_id: int | None = None,
     heartbeat_seconds: float = HEARTBEAT_SECONDS,
 ) -> Iterator[JobHandle]:
-    """Run work as the job row ``(kind, target_id)`` (or ``job_id``), heartbeat included."""
+    """Run work as the job row ``(kind, target_id)`` (or ``job_id``), heartbeat included.
+
+    Raises :class:`JobNotClaimed`, before any work, when the job already succeeded or a live
+    worker runs it."""
     claimed = _claim(db, kind, target_id, job_id, iteration_id)
     stop = threading.Event()
 

@@ -1,15 +1,17 @@
 from __future__ import annotations
 
 import io
+from datetime import timedelta
 
 import numpy as np
 import pytest
 from sqlalchemy import select
 
 from server.artifacts import ArtifactStore
+from server.db.base import utcnow
 from server.db.models import Job, JobStatus, Trajectory, VideoStatus
 from server.services.trajectories import create_uploaded
-from worker.jobs import tracked_job
+from worker.jobs import LIVE_HEARTBEAT_SECONDS, JobNotClaimed, tracked_job
 
 
 def test_tracked_job_records_progress_success_and_failure(db):
@@ -34,6 +36,54 @@ def test_a_rerun_claims_the_same_unfinished_job_row(db):
     with db.session() as session:
         jobs = session.scalars(select(Job)).all()
     assert len(jobs) == 1 and jobs[0].attempts == 2 and jobs[0].status == JobStatus.succeeded
+
+
+def _job(db, status, heartbeat_age_s=None, attempts=1):
+    with db.session() as session:
+        job = Job(kind="test.work", target_id=9, status=status, attempts=attempts)
+        if heartbeat_age_s is not None:
+            job.heartbeat_at = utcnow() - timedelta(seconds=heartbeat_age_s)
+        session.add(job)
+        session.commit()
+        return job.id
+
+
+def _attempts(db, job_id):
+    with db.session() as session:
+        job = session.get(Job, job_id)
+        return job.status, job.attempts
+
+
+def test_a_duplicate_message_does_not_run_a_done_or_live_job_again(db):
+    done = _job(db, JobStatus.succeeded)
+    with (
+        pytest.raises(JobNotClaimed, match="already succeeded"),
+        tracked_job(db, "test.work", 9, job_id=done),
+    ):
+        pytest.fail("the body of a succeeded job ran again")
+    assert _attempts(db, done) == (JobStatus.succeeded, 1)
+
+    live = _job(db, JobStatus.running, heartbeat_age_s=1)
+    with pytest.raises(JobNotClaimed, match="live worker"), tracked_job(db, "test.work", 9, job_id=live):
+        pytest.fail("a job with a live heartbeat ran twice at once")
+    assert _attempts(db, live) == (JobStatus.running, 1)
+
+    # Its worker died: the heartbeat is older than the live window, so the next message claims it.
+    with db.session() as session:
+        session.get(Job, live).heartbeat_at = utcnow() - timedelta(seconds=LIVE_HEARTBEAT_SECONDS + 1)
+        session.commit()
+    with tracked_job(db, "test.work", 9, job_id=live):
+        pass
+    assert _attempts(db, live) == (JobStatus.succeeded, 2)
+
+
+def test_the_celery_task_skips_a_duplicate_message(db, settings_env):
+    from worker.tasks.sim import render_trajectory
+
+    done = _job(db, JobStatus.succeeded)
+    result = render_trajectory(12345, done)  # no such trajectory: any work would raise
+    assert result == {"skipped": f"job {done} (test.work 9) already succeeded; nothing to do"}
+    assert _attempts(db, done) == (JobStatus.succeeded, 1)
 
 
 @pytest.mark.slow
