@@ -52,6 +52,8 @@ PHASE_JOB_KIND = {
 STALE_SECONDS = 60.0
 """A running job whose heartbeat (every 5 s) is this old has lost its worker."""
 DEFAULT_MAX_ATTEMPTS = 3
+STOPPED = ("cancelled", "failed")
+"""Iteration statuses that want no more work: the reaper leaves their jobs alone."""
 RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, "sim.collect_trajectories", EVALUATE)
 """Job kinds whose task is ``task(target_id, job_id, ...)``: the reaper can send them again."""
 
@@ -224,12 +226,13 @@ def _collecting(step: _Step) -> bool:
     return _settled(step, jobs)
 
 
-def _selected_checkpoint_ids(step: _Step) -> list[int]:
-    return [int(v["checkpoint_id"]) for v in step.config.get("selected_checkpoints", {}).values()]
+def _selected_checkpoint_ids(config: dict[str, Any]) -> list[int]:
+    """The checkpoints an iteration's config selected for collection, one per policy."""
+    return [int(v["checkpoint_id"]) for v in config.get("selected_checkpoints", {}).values()]
 
 
 def _rendering(step: _Step) -> bool:
-    trajectories = repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step))
+    trajectories = repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step.config))
     if not trajectories:
         raise IterationFailed("collection produced no trajectories")
     return _settled(step, [_job(step, RENDER, t.id) for t in trajectories])
@@ -273,14 +276,13 @@ def _labeling(step: _Step) -> bool:
     iteration = step.iteration
     batch = repo.train_batch_of(step.session, iteration.id)
     if batch is None:
-        rows = _rows(repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step)))
+        rows = _rows(repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step.config)))
         previous: list[tuple[int, str, int]] = []
         if step.config.get("compare_with_parent") and iteration.parent_id is not None:
             parent = repo.by_id(step.session, iteration.parent_id)
             assert parent is not None
-            selected = parent.config.get("selected_checkpoints", {}).values()
             previous = _rows(
-                repo.trajectories_of_checkpoints(step.session, [int(v["checkpoint_id"]) for v in selected])
+                repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(parent.config))
             )
         pairs = sample_pairs(
             rows, list(step.config["tasks"]), int(step.config["pairs_per_batch"]), iteration.id, previous
@@ -376,8 +378,8 @@ def reap_stale_jobs(
     now: datetime | None = None,
 ) -> list[Reaped]:
     """Send again (or, past the retry limit, fail with the reason) every running job whose heartbeat
-    stopped more than ``stale_seconds`` ago. Jobs of iterations that are not running are left alone,
-    except the evaluation job of a done iteration."""
+    stopped more than ``stale_seconds`` ago. Jobs of cancelled and failed iterations are left alone;
+    a done iteration still runs its evaluation job."""
     cutoff = (now or utcnow()) - timedelta(seconds=stale_seconds)
     reaped: list[Reaped] = []
     outbox: list[tuple[str, tuple[Any, ...]]] = []
@@ -390,10 +392,7 @@ def reap_stale_jobs(
             query = query.where(Job.iteration_id == iteration_id)
         for job in session.scalars(query.order_by(Job.id)):
             iteration = session.get(Iteration, job.iteration_id) if job.iteration_id else None
-            # An iteration that stopped wants nothing more, except the evaluation of a done one:
-            # that job runs after the iteration is done.
-            evaluating = job.kind == EVALUATE and iteration is not None and iteration.status == "done"
-            if iteration is not None and iteration.status != "running" and not evaluating:
+            if iteration is not None and iteration.status in STOPPED:
                 continue
             config = iteration.config if iteration is not None else {}
             limit = int(config.get("max_attempts", DEFAULT_MAX_ATTEMPTS))

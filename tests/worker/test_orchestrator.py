@@ -263,14 +263,15 @@ def test_the_reaper_resends_a_job_whose_heartbeat_stopped_then_fails_it(db):
     assert status == "failed" and "worker lost" in error
 
 
-def test_the_reaper_resends_the_evaluation_of_a_done_iteration_and_nothing_else_of_it(db):
+def test_the_reaper_resends_the_evaluation_of_a_done_iteration_not_jobs_of_a_cancelled_one(db):
     send = Outbox()
-    iteration_id = _iteration(db)
+    done_id, cancelled_id = _iteration(db), _iteration(db, index=2)
     stale = utcnow() - timedelta(seconds=120)
     with db.session() as session:
-        session.get(Iteration, iteration_id).status = "done"
-        evaluation = Job(kind="iteration.evaluate", target_id=iteration_id, iteration_id=iteration_id)
-        training = Job(kind="ppo.train_policy", target_id=1, iteration_id=iteration_id)
+        session.get(Iteration, done_id).status = "done"
+        session.get(Iteration, cancelled_id).status = "cancelled"
+        evaluation = Job(kind="iteration.evaluate", target_id=done_id, iteration_id=done_id)
+        training = Job(kind="ppo.train_policy", target_id=1, iteration_id=cancelled_id)
         for job in (evaluation, training):
             job.status, job.attempts, job.heartbeat_at = JobStatus.running, 1, stale
             session.add(job)
@@ -278,10 +279,10 @@ def test_the_reaper_resends_the_evaluation_of_a_done_iteration_and_nothing_else_
         evaluation_id, training_id = evaluation.id, training.id
     (reaped,) = reap_stale_jobs(db, send, stale_seconds=60)
     assert reaped.job_id == evaluation_id and reaped.resent
-    assert send.take() == [("iteration.evaluate", (iteration_id, evaluation_id))]
+    assert send.take() == [("iteration.evaluate", (done_id, evaluation_id))]
     with db.session() as session:
         assert session.get(Job, evaluation_id).status == JobStatus.queued
-        assert session.get(Job, training_id).status == JobStatus.running  # its iteration is over
+        assert session.get(Job, training_id).status == JobStatus.running  # its iteration was cancelled
 
 
 def test_an_unknown_task_fails_the_iteration_before_any_job(db):
