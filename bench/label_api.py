@@ -71,23 +71,43 @@ async def labeler(
 
 
 async def load(base: str, clients: int, seconds: float) -> tuple[list[float], list[str], float]:
-    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
-    async with httpx.AsyncClient(base_url=base, timeout=60, limits=limits) as http:
+    # One client (and connection) per labeler, as browsers are: one shared httpx pool of 200
+    # connections costs the load generator more CPU than the server spends (its throughput fell
+    # from 570 to 169 rounds/s against a no-op app when going from 10 to 200 clients).
+    https = [httpx.AsyncClient(base_url=base, timeout=60) for _ in range(clients)]
+    try:
         # Log in first, a few at a time (argon2 is slow on purpose), then measure only labeling.
         tokens: list[dict[str, str]] = []
         for start in range(0, clients, 8):
             tokens += await asyncio.gather(
-                *(login(http, f"bench-{i}") for i in range(start, min(start + 8, clients)))
+                *(login(https[i], f"bench-{i}") for i in range(start, min(start + 8, clients)))
             )
+        print(
+            f"  {clients} clients logged in; 2 s warm-up, then {seconds:g} s measured",
+            file=sys.stderr,
+            flush=True,
+        )
         errors: list[str] = []
         warm_stop = time.perf_counter() + 2
-        await asyncio.gather(*(labeler(http, headers, warm_stop, [], errors) for headers in tokens))
+        await asyncio.gather(
+            *(
+                labeler(http, headers, warm_stop, [], errors)
+                for http, headers in zip(https, tokens, strict=True)
+            )
+        )
         errors.clear()
         rounds: list[float] = []
         started = time.perf_counter()
         stop_at = started + seconds
-        await asyncio.gather(*(labeler(http, headers, stop_at, rounds, errors) for headers in tokens))
+        await asyncio.gather(
+            *(
+                labeler(http, headers, stop_at, rounds, errors)
+                for http, headers in zip(https, tokens, strict=True)
+            )
+        )
         return rounds, errors, time.perf_counter() - started
+    finally:
+        await asyncio.gather(*(http.aclose() for http in https))
 
 
 def run_one(kind: str, clients: int, seconds: float, workers: int) -> dict[str, float | int | str]:
@@ -134,7 +154,11 @@ def run_one(kind: str, clients: int, seconds: float, workers: int) -> dict[str, 
         rounds, errors, elapsed = asyncio.run(load(base, clients, seconds))
     finally:
         server.terminate()
-        server.wait(20)
+        try:
+            server.wait(20)
+        except subprocess.TimeoutExpired:
+            server.kill()  # a graceful stop waits for keep-alive connections; never leave it behind
+            server.wait()
         if drop:
             drop()
     latencies = np.array(rounds) * 1000

@@ -10,6 +10,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 
+from server.api.deps import ActiveAccounts
 from server.api.routes import (
     auth,
     batches,
@@ -51,6 +52,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.db = Database(settings)
+    app.state.active_accounts = ActiveAccounts(settings.account_cache_seconds)
     app.state.store = ArtifactStore(settings.artifacts_dir)
     settings.artifacts_dir.mkdir(parents=True, exist_ok=True)
 

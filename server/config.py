@@ -29,6 +29,13 @@ class Settings(BaseSettings):
     database_url: str = f"sqlite:///{VAR_DIR / 'dexprefs.db'}"
     """SQLAlchemy URL: a SQLite file by default, ``postgresql+psycopg://...`` in production."""
 
+    database_pool_size: int = Field(default=20, ge=1, le=500)
+    """Pooled connections per process (SQLite: twice this, as its connections are cheap), and as
+    many more on demand."""
+
+    database_pool_timeout: float = Field(default=30.0, gt=0)
+    """Seconds a request waits for a pooled connection before it fails with 500."""
+
     broker_url: str = f"sqla+sqlite:///{VAR_DIR / 'broker.db'}"
     """Celery broker. kombu's SQLAlchemy transport on a SQLite file needs no server (it polls once a
     second and never redelivers a message whose worker was killed: durability comes from job rows);
@@ -45,6 +52,10 @@ class Settings(BaseSettings):
 
     access_token_minutes: int = Field(default=12 * 60, ge=1)
     """Lifetime of a bearer token or a page session."""
+
+    account_cache_seconds: float = Field(default=5.0, ge=0.0, le=300.0)
+    """How long a process remembers that a token's account is active, instead of reading it per
+    request; 0 reads it every time. No route changes an account's role or deactivates it."""
 
     lease_seconds: int = Field(default=10 * 60, ge=5)
     """How long a labeler holds a pair before it goes back to the queue."""

@@ -18,13 +18,20 @@ WRITE_OPTION = "dexprefs_write"
 
 
 def create_db_engine(
-    url: str, *, sqlite_synchronous: str = "NORMAL", pool_size: int = 20, immediate_transactions: bool = False
+    url: str,
+    *,
+    sqlite_synchronous: str = "NORMAL",
+    pool_size: int = 20,
+    pool_timeout: float = 30.0,
+    immediate_transactions: bool = False,
 ) -> Engine:
     """``immediate_transactions`` (SQLite only): every transaction begins as a writer (see
     :class:`Database`)."""
     parsed = make_url(url)
     if parsed.get_backend_name() != "sqlite":
-        return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True)
+        return create_engine(
+            url, pool_size=pool_size, max_overflow=pool_size, pool_timeout=pool_timeout, pool_pre_ping=True
+        )
 
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
@@ -35,6 +42,7 @@ def create_db_engine(
         connect_args={"timeout": 30, "check_same_thread": False},
         pool_size=pool_size * 2,
         max_overflow=pool_size,
+        pool_timeout=pool_timeout,
     )
 
     @event.listens_for(engine, "connect")
@@ -121,6 +129,8 @@ class Database:
         self.engine = create_db_engine(
             settings.database_url,
             sqlite_synchronous=settings.sqlite_synchronous,
+            pool_size=settings.database_pool_size,
+            pool_timeout=settings.database_pool_timeout,
             immediate_transactions=immediate_transactions,
         )
         self.sessions = make_session_factory(self.engine)

@@ -2,10 +2,29 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import func, select, update
+from sqlalchemy import Row, bindparam, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from server.db.models import Batch, Label, Pair, User
+
+_pair = Pair.__table__
+_label = Label.__table__
+
+# The hot path of a submission, built once (see server/repositories/leases.py for why).
+_COUNT_ONE_MORE = (
+    update(_pair)
+    .where(_pair.c.id == bindparam("p_id"), _pair.c.labels_missing > 0)
+    .values(labels_missing=_pair.c.labels_missing - 1)
+    .returning(
+        _pair.c.batch_id,
+        _pair.c.task,
+        _pair.c.trajectory_a_id,
+        _pair.c.trajectory_b_id,
+        _pair.c.gold_preferred_id,
+        _pair.c.repeat_of_id,
+    )
+)
+_INSERT = insert(_label).returning(_label.c.id)
 
 
 def by_client_token(session: Session, labeler_id: int, client_token: str) -> Label | None:
@@ -20,20 +39,16 @@ def by_pair_and_labeler(session: Session, pair_id: int, labeler_id: int) -> Labe
     ).one_or_none()
 
 
-def add(session: Session, label: Label) -> Label:
-    session.add(label)
-    session.flush()
-    return label
+def insert_row(session: Session, values: dict) -> int:
+    """Insert one label row (Core, no ORM flush); its id."""
+    return session.connection().execute(_INSERT, values).scalar_one()
 
 
-def count_one_more(session: Session, pair_id: int) -> bool:
-    """Count one label off the pair; False when the pair already has all it wants."""
-    result = session.execute(
-        update(Pair)
-        .where(Pair.id == pair_id, Pair.labels_missing > 0)
-        .values(labels_missing=Pair.labels_missing - 1)
-    )
-    return result.rowcount == 1
+def count_one_more(session: Session, pair_id: int) -> Row | None:
+    """Count one label off the pair; the pair's ``(batch_id, task, trajectory_a_id,
+    trajectory_b_id, gold_preferred_id, repeat_of_id)``, or None when it already has all it wants
+    (or does not exist)."""
+    return session.connection().execute(_COUNT_ONE_MORE, {"p_id": pair_id}).first()
 
 
 def counts_for(session: Session, labeler_id: int, since: datetime) -> tuple[int, int]:

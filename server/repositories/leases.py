@@ -3,26 +3,163 @@
 A lease row is unique per pair. Acquiring is ``INSERT .. ON CONFLICT (pair_id) DO UPDATE .. WHERE
 the old lease expired RETURNING id``: of two labelers racing for one pair exactly one gets a row
 back, on SQLite and on PostgreSQL, with no table lock.
+
+These are the statements of the labeling hot path (every next-pair and every label runs them), so
+they are Core statements built once, at import, with bound parameters: building a statement
+costs more Python than SQLAlchemy's cached compilation and the SQL together (profiled: about
+half of a round's CPU went to constructing the ORM versions of the same queries).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import and_, exists, or_, select
+from sqlalchemy import Row, and_, bindparam, delete, exists, or_, select, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
-from server.db.models import Label, Lease, Pair
+from server.db.models import Label, Lease, Pair, Trajectory
+
+lease_table = Lease.__table__
+pair_table = Pair.__table__
+label_table = Label.__table__
+trajectory_table = Trajectory.__table__
 
 
-def held_by(session: Session, labeler_id: int, now: datetime, exclude: Sequence[int] = ()) -> Lease | None:
-    """The labeler's oldest unexpired lease outside ``exclude`` (the pairs the page already shows)."""
-    query = select(Lease).where(Lease.labeler_id == labeler_id, Lease.expires_at > now)
-    if exclude:
-        query = query.where(Lease.pair_id.not_in(list(exclude)))
-    return session.scalars(query.order_by(Lease.id).limit(1)).first()
+@dataclass(frozen=True)
+class QueuedPair:
+    """The columns of a pair that serving it needs."""
+
+    id: int
+    task: str
+    trajectory_a_id: int
+    trajectory_b_id: int
+    repeat_of_id: int | None
+
+
+PAIR_COLUMNS = (
+    pair_table.c.id,
+    pair_table.c.task,
+    pair_table.c.trajectory_a_id,
+    pair_table.c.trajectory_b_id,
+    pair_table.c.repeat_of_id,
+)
+
+_EXCLUDE = bindparam("exclude", expanding=True)
+
+_HELD_BY = (
+    select(lease_table.c.pair_id, lease_table.c.left_trajectory_id)
+    .where(
+        lease_table.c.labeler_id == bindparam("labeler_id"),
+        lease_table.c.expires_at > bindparam("now"),
+        lease_table.c.pair_id.not_in(_EXCLUDE),
+    )
+    .order_by(lease_table.c.id)
+    .limit(1)
+)
+
+_EXTEND = (
+    update(lease_table)
+    .where(lease_table.c.pair_id == bindparam("p_id"))
+    .values(expires_at=bindparam("expires_at"))
+)
+
+_PAIR_BY_ID = select(*PAIR_COLUMNS).where(pair_table.c.id == bindparam("pair_id"))
+
+
+def _candidates(lock: bool):  # noqa: ANN202 - a Select of PAIR_COLUMNS + labels_missing
+    labelled_by_me = exists().where(
+        and_(label_table.c.pair_id == pair_table.c.id, label_table.c.labeler_id == bindparam("labeler_id"))
+    )
+    held_by_other = exists().where(
+        and_(
+            lease_table.c.pair_id == pair_table.c.id,
+            lease_table.c.expires_at > bindparam("now"),
+            lease_table.c.labeler_id != bindparam("labeler_id"),
+        )
+    )
+    query = (
+        select(*PAIR_COLUMNS, pair_table.c.labels_missing)
+        .where(pair_table.c.labels_missing > 0, ~labelled_by_me, ~held_by_other)
+        .where(
+            or_(pair_table.c.repeat_for_id.is_(None), pair_table.c.repeat_for_id == bindparam("labeler_id"))
+        )
+        .where(or_(pair_table.c.not_before.is_(None), pair_table.c.not_before <= bindparam("now")))
+        .where(pair_table.c.id.not_in(_EXCLUDE))
+        # Both keys descending so that one backward scan of ix_pair_queue serves the query.
+        .order_by(pair_table.c.labels_missing.desc(), pair_table.c.id.desc())
+        .limit(bindparam("limit"))
+    )
+    if lock:
+        # PostgreSQL: concurrent labelers skip each other's candidates instead of queueing on
+        # (and deadlocking over) the same lease rows; SQLite has one writer and ignores this.
+        query = query.with_for_update(skip_locked=True, of=pair_table)
+    return query
+
+
+_CANDIDATES = {True: _candidates(lock=True), False: _candidates(lock=False)}
+
+
+def _acquire(insert):  # noqa: ANN001, ANN202 - the dialect's insert() and its upsert statement
+    statement = insert(lease_table).values(
+        pair_id=bindparam("p_id"),
+        labeler_id=bindparam("labeler_id"),
+        left_trajectory_id=bindparam("left_trajectory_id"),
+        expires_at=bindparam("expires_at"),
+        created_at=bindparam("now"),
+    )
+    return statement.on_conflict_do_update(
+        index_elements=[lease_table.c.pair_id],
+        set_={
+            k: statement.excluded[k] for k in ("labeler_id", "left_trajectory_id", "expires_at", "created_at")
+        },
+        where=lease_table.c.expires_at <= bindparam("now"),
+    ).returning(lease_table.c.id)
+
+
+_ACQUIRE = {"postgresql": _acquire(postgresql.insert), "sqlite": _acquire(sqlite.insert)}
+
+_RELEASE_MINE = (
+    delete(lease_table)
+    .where(
+        lease_table.c.pair_id == bindparam("p_id"),
+        lease_table.c.labeler_id == bindparam("labeler_id"),
+        lease_table.c.expires_at > bindparam("now"),
+    )
+    .returning(lease_table.c.left_trajectory_id)
+)
+
+_MEDIA = select(trajectory_table.c.id, trajectory_table.c.video_path, trajectory_table.c.poster_path).where(
+    trajectory_table.c.id.in_(bindparam("ids", expanding=True))
+)
+
+
+def _queued(row: Row) -> QueuedPair:
+    return QueuedPair(row[0], row[1], row[2], row[3], row[4])
+
+
+def held_by(
+    session: Session, labeler_id: int, now: datetime, exclude: Sequence[int] = ()
+) -> tuple[int, int] | None:
+    """``(pair_id, left_trajectory_id)`` of the labeler's oldest unexpired lease outside
+    ``exclude`` (the pairs the page already shows), or None."""
+    row = (
+        session.connection()
+        .execute(_HELD_BY, {"labeler_id": labeler_id, "now": now, "exclude": list(exclude)})
+        .first()
+    )
+    return None if row is None else (row[0], row[1])
+
+
+def extend(session: Session, pair_id: int, expires_at: datetime) -> None:
+    session.connection().execute(_EXTEND, {"p_id": pair_id, "expires_at": expires_at})
+
+
+def queued_pair(session: Session, pair_id: int) -> QueuedPair | None:
+    row = session.connection().execute(_PAIR_BY_ID, {"pair_id": pair_id}).first()
+    return None if row is None else _queued(row)
 
 
 def for_pair(session: Session, pair_id: int, *, lock: bool = False) -> Lease | None:
@@ -40,33 +177,18 @@ def candidate_pairs(
     exclude: Sequence[int] = (),
     *,
     lock: bool = True,
-) -> list[tuple[int, int]]:
-    """Open pairs this labeler may take: ``(pair_id, labels_missing)``, most labels missing first.
+) -> list[tuple[QueuedPair, int]]:
+    """Open pairs this labeler may take: ``(pair, labels_missing)``, most labels missing first.
 
     Never a pair this labeler labelled, never a pair another labeler holds an unexpired lease on,
     never another labeler's repeat pair, never a pair before its ``not_before``. With ``lock``
     (PostgreSQL) rows that a concurrent acquire has locked are skipped, so an empty answer may
     only mean "all busy for a moment"; ``lock=False`` tells the two apart.
     """
-    labelled_by_me = exists().where(and_(Label.pair_id == Pair.id, Label.labeler_id == labeler_id))
-    held_by_other = exists().where(
-        and_(Lease.pair_id == Pair.id, Lease.expires_at > now, Lease.labeler_id != labeler_id)
+    rows = session.connection().execute(
+        _CANDIDATES[lock], {"labeler_id": labeler_id, "now": now, "limit": limit, "exclude": list(exclude)}
     )
-    query = (
-        select(Pair.id, Pair.labels_missing)
-        .where(Pair.labels_missing > 0, ~labelled_by_me, ~held_by_other)
-        .where(or_(Pair.repeat_for_id.is_(None), Pair.repeat_for_id == labeler_id))
-        .where(or_(Pair.not_before.is_(None), Pair.not_before <= now))
-        .where(Pair.id.not_in(list(exclude)) if exclude else True)
-        # Both keys descending so that one backward scan of ix_pair_queue serves the query.
-        .order_by(Pair.labels_missing.desc(), Pair.id.desc())
-        .limit(limit)
-    )
-    if lock:
-        # PostgreSQL: concurrent labelers skip each other's candidates instead of queueing on
-        # (and deadlocking over) the same lease rows; SQLite has one writer and ignores this.
-        query = query.with_for_update(skip_locked=True, of=Pair)
-    return [(row[0], row[1]) for row in session.execute(query)]
+    return [(_queued(row), row[5]) for row in rows]
 
 
 def try_acquire(
@@ -78,27 +200,32 @@ def try_acquire(
     expires_at: datetime,
 ) -> bool:
     """Take the lease on ``pair_id`` unless someone else holds an unexpired one."""
-    insert = postgresql.insert if session.get_bind().dialect.name == "postgresql" else sqlite.insert
-    values = {
-        "pair_id": pair_id,
+    connection = session.connection()
+    params = {
+        "p_id": pair_id,
         "labeler_id": labeler_id,
         "left_trajectory_id": left_trajectory_id,
         "expires_at": expires_at,
-        "created_at": now,
+        "now": now,
     }
-    statement = insert(Lease).values(**values)
-    statement = statement.on_conflict_do_update(
-        index_elements=[Lease.pair_id],
-        set_={
-            k: statement.excluded[k] for k in ("labeler_id", "left_trajectory_id", "expires_at", "created_at")
-        },
-        where=Lease.expires_at <= now,
-    ).returning(Lease.id)
-    return session.execute(statement).first() is not None
+    return connection.execute(_ACQUIRE[connection.dialect.name], params).first() is not None
 
 
-def extend(lease: Lease, expires_at: datetime) -> None:
-    lease.expires_at = expires_at
+def release_mine(session: Session, pair_id: int, labeler_id: int, now: datetime) -> int | None:
+    """Delete the labeler's unexpired lease on the pair; its left trajectory, or None when the
+    labeler held no such lease (nothing is deleted then)."""
+    row = (
+        session.connection()
+        .execute(_RELEASE_MINE, {"p_id": pair_id, "labeler_id": labeler_id, "now": now})
+        .first()
+    )
+    return None if row is None else row[0]
+
+
+def media_paths(session: Session, trajectory_ids: Sequence[int]) -> dict[int, tuple[str | None, str | None]]:
+    """``{trajectory_id: (video_path, poster_path)}``."""
+    rows = session.connection().execute(_MEDIA, {"ids": list(set(trajectory_ids))})
+    return {row[0]: (row[1], row[2]) for row in rows}
 
 
 def release(session: Session, lease: Lease) -> None:

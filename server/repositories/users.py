@@ -1,9 +1,34 @@
 from __future__ import annotations
 
-from sqlalchemy import select
+from dataclasses import dataclass
+
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from server.db.models import Role, User
+
+_user = User.__table__
+
+
+@dataclass(frozen=True)
+class Principal:
+    """The caller of a request, as authentication found them: what routes may look at."""
+
+    id: int
+    username: str
+    role: Role
+
+
+# Every authenticated request runs this; built once (see server/repositories/leases.py for why).
+_ACTIVE_PRINCIPAL = select(_user.c.id, _user.c.username, _user.c.role).where(
+    _user.c.id == bindparam("user_id"), _user.c.active.is_(True)
+)
+
+
+def active_principal(session: Session, user_id: int) -> Principal | None:
+    """The active account with this id, or None (unknown or deactivated)."""
+    row = session.connection().execute(_ACTIVE_PRINCIPAL, {"user_id": user_id}).first()
+    return None if row is None else Principal(row[0], row[1], row[2])
 
 
 def by_id(session: Session, user_id: int) -> User | None:

@@ -8,14 +8,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
+from sqlalchemy import Row
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
-from server.db.models import Choice, Label, Lease, Pair
+from server.db.models import Choice, Label, Pair
 from server.db.session import begin_write
 from server.repositories import labels as labels_repo
 from server.repositories import leases as leases_repo
+from server.repositories.leases import QueuedPair
 from server.schemas.labels import LabelCreate
 from server.services.errors import Conflict, NotFound, ServiceError
 
@@ -26,15 +28,12 @@ BUSY_RETRY_SECONDS = 0.01
 
 @dataclass(frozen=True)
 class LeasedPair:
-    pair: Pair
+    pair: QueuedPair
     left_trajectory_id: int
     right_trajectory_id: int
     expires_at: datetime
-
-
-def _leased(pair: Pair, lease: Lease) -> LeasedPair:
-    right = pair.trajectory_b_id if lease.left_trajectory_id == pair.trajectory_a_id else pair.trajectory_a_id
-    return LeasedPair(pair, lease.left_trajectory_id, right, lease.expires_at)
+    media: dict[int, tuple[str | None, str | None]]
+    """``{trajectory_id: (video_path, poster_path)}`` of both sides, read in the same transaction."""
 
 
 def next_pair(
@@ -48,8 +47,10 @@ def next_pair(
 
     A labeler who already holds a pair gets the same pair again (a reload must not skip it), with
     the lease renewed, unless that pair is in ``exclude``: the labeling page prefetches the next
-    pair while the current one, which it names in ``exclude``, is still on screen. Otherwise the pairs with the most labels missing come first; among equals
-    the order is shuffled so that concurrent labelers rarely race for the same row.
+    pair while the current one, which it names in ``exclude``, is still on screen. Otherwise the
+    pairs with the most labels missing come first; among equals the order is shuffled so that
+    concurrent labelers rarely race for the same row. Everything is read before the commit, so
+    the caller needs no second transaction (and no pooled connection) to answer.
     """
     rng = rng or random.SystemRandom()
     begin_write(session)
@@ -58,11 +59,11 @@ def next_pair(
 
     held = leases_repo.held_by(session, labeler_id, now, exclude)
     if held is not None:
-        leases_repo.extend(held, expires_at)
-        pair = session.get(Pair, held.pair_id)
+        pair_id, left = held
+        leases_repo.extend(session, pair_id, expires_at)
+        pair = leases_repo.queued_pair(session, pair_id)
         assert pair is not None
-        session.commit()
-        return _leased(pair, held)
+        return _commit_leased(session, pair, left, expires_at)
 
     for _ in range(ACQUIRE_ROUNDS):
         candidates = leases_repo.candidate_pairs(session, labeler_id, now, CANDIDATES_PER_TRY, exclude)
@@ -76,23 +77,22 @@ def next_pair(
             return None
         rng.shuffle(candidates)
         candidates.sort(key=lambda c: -c[1])  # stable: shuffled within the same number missing
-        for pair_id, _missing in candidates:
-            pair = session.get(Pair, pair_id)
-            assert pair is not None
+        for pair, _missing in candidates:
             left = _left_for(session, pair, labeler_id, rng)
-            if leases_repo.try_acquire(session, pair_id, labeler_id, left, now, expires_at):
-                session.commit()
-                return LeasedPair(
-                    pair,
-                    left,
-                    pair.trajectory_b_id if left == pair.trajectory_a_id else pair.trajectory_a_id,
-                    expires_at,
-                )
+            if leases_repo.try_acquire(session, pair.id, labeler_id, left, now, expires_at):
+                return _commit_leased(session, pair, left, expires_at)
     session.commit()
     return None
 
 
-def _left_for(session: Session, pair: Pair, labeler_id: int, rng: random.Random) -> int:
+def _commit_leased(session: Session, pair: QueuedPair, left: int, expires_at: datetime) -> LeasedPair:
+    right = pair.trajectory_b_id if left == pair.trajectory_a_id else pair.trajectory_a_id
+    media = leases_repo.media_paths(session, (left, right))
+    session.commit()
+    return LeasedPair(pair, left, right, expires_at, media)
+
+
+def _left_for(session: Session, pair: QueuedPair, labeler_id: int, rng: random.Random) -> int:
     """Random side per lease; a repeat pair shows the trajectories the other way round from the
     labeler's answer to the original, so that a consistent labeler has to press the other key."""
     if pair.repeat_of_id is not None:
@@ -133,31 +133,88 @@ def submit_label(
     expired; the label is in the database once this returns with ``created``. With probability
     ``repeat_fraction`` the pair is queued again for this labeler alone, after a delay, to measure
     self-consistency.
+
+    The common case, a labeler answering the pair they hold, is three statements: delete the
+    lease (which proves it was theirs and unexpired), count the label off the pair, insert the
+    label. Anything else (a repeated ``client_token``, no lease, a full pair) rolls that back and
+    is explained by :func:`_explain_refusal`.
     """
     rng = rng or random.SystemRandom()
+    begin_write(session)
+    now = utcnow()
+    try:
+        stored = _store_if_leased(session, labeler_id, body, now)
+        if stored is not None and rng.random() < repeat_fraction:
+            _queue_repeat(session, stored, repeat_delay_seconds)
+    except IntegrityError:
+        # The same client_token again (or, on PostgreSQL, a concurrent copy of this click).
+        stored = None
+    if stored is not None:
+        session.commit()
+        return stored.label, True
+
+    session.rollback()
     begin_write(session)
     existing = labels_repo.by_client_token(session, labeler_id, body.client_token)
     if existing is not None:
         session.commit()
         return _same_submission(existing, body), False
-
     try:
-        label = _store(session, labeler_id, body)
-        if rng.random() < repeat_fraction:
-            _queue_repeat(session, label.pair_id, labeler_id, repeat_delay_seconds)
-        session.commit()
-    except ServiceError:
+        raise _refusal(session, labeler_id, body.pair_id, now)
+    finally:
         session.rollback()
-        raise
-    except IntegrityError:
-        # A concurrent submission of the same click won the race on PostgreSQL: return its row.
-        session.rollback()
-        existing = labels_repo.by_client_token(session, labeler_id, body.client_token)
-        if existing is not None:
-            session.commit()
-            return _same_submission(existing, body), False
-        raise Conflict(f"you already labelled pair {body.pair_id}") from None
-    return label, True
+
+
+@dataclass(frozen=True)
+class _Stored:
+    label: Label
+    pair: Row
+    """The pair's columns as :func:`labels_repo.count_one_more` returns them."""
+
+
+def _store_if_leased(session: Session, labeler_id: int, body: LabelCreate, now: datetime) -> _Stored | None:
+    left = leases_repo.release_mine(session, body.pair_id, labeler_id, now)
+    if left is None:
+        return None
+    pair = labels_repo.count_one_more(session, body.pair_id)
+    if pair is None:
+        return None
+    _batch_id, _task, trajectory_a_id, trajectory_b_id, _gold, _repeat_of = pair
+    right = trajectory_b_id if left == trajectory_a_id else trajectory_a_id
+    preferred = {Choice.not_sure: None, Choice.left: left, Choice.right: right}[body.choice]
+    values = {
+        "pair_id": body.pair_id,
+        "labeler_id": labeler_id,
+        "choice": body.choice,
+        "left_trajectory_id": left,
+        "preferred_trajectory_id": preferred,
+        "watch_ms": body.watch_ms,
+        "tags": list(body.tags),
+        "client_token": body.client_token,
+        "created_at": now,
+    }
+    label_id = labels_repo.insert_row(session, values)
+    return _Stored(Label(id=label_id, **values), pair)
+
+
+def _refusal(session: Session, labeler_id: int, pair_id: int, now: datetime) -> ServiceError:
+    """The error that says why the labeler could not label ``pair_id``."""
+    pair = session.get(Pair, pair_id)
+    if pair is None:
+        return NotFound(f"pair {pair_id} does not exist")
+    if labels_repo.by_pair_and_labeler(session, pair_id, labeler_id) is not None:
+        return Conflict(f"you already labelled pair {pair_id}")
+    lease = leases_repo.for_pair(session, pair_id)
+    if lease is None:
+        return Conflict(f"you hold no lease on pair {pair_id}; get a pair from GET /api/v1/pairs/next")
+    if lease.labeler_id != labeler_id:
+        return Conflict(f"pair {pair_id} is leased to another labeler")
+    if lease.expires_at <= now:
+        return Conflict(
+            f"your lease on pair {pair_id} expired at {lease.expires_at.isoformat()}; "
+            "get a new pair from GET /api/v1/pairs/next"
+        )
+    return Conflict(f"pair {pair_id} already has all {pair.labels_wanted} labels it wants")
 
 
 def _same_submission(existing: Label, body: LabelCreate) -> Label:
@@ -169,71 +226,22 @@ def _same_submission(existing: Label, body: LabelCreate) -> Label:
     return existing
 
 
-def _queue_repeat(session: Session, pair_id: int, labeler_id: int, delay_seconds: int) -> None:
-    original = session.get(Pair, pair_id)
-    assert original is not None
-    if original.repeat_of_id is not None:
+def _queue_repeat(session: Session, stored: _Stored, delay_seconds: int) -> None:
+    batch_id, task, trajectory_a_id, trajectory_b_id, gold_preferred_id, repeat_of_id = stored.pair
+    if repeat_of_id is not None:
         return  # never a repeat of a repeat
     session.add(
         Pair(
-            batch_id=original.batch_id,
-            task=original.task,
-            trajectory_a_id=original.trajectory_a_id,
-            trajectory_b_id=original.trajectory_b_id,
+            batch_id=batch_id,
+            task=task,
+            trajectory_a_id=trajectory_a_id,
+            trajectory_b_id=trajectory_b_id,
             labels_wanted=1,
             labels_missing=1,
-            gold_preferred_id=original.gold_preferred_id,
-            repeat_of_id=original.id,
-            repeat_for_id=labeler_id,
+            gold_preferred_id=gold_preferred_id,
+            repeat_of_id=stored.label.pair_id,
+            repeat_for_id=stored.label.labeler_id,
             not_before=utcnow() + timedelta(seconds=delay_seconds),
         )
     )
-
-
-def _store(session: Session, labeler_id: int, body: LabelCreate) -> Label:
-    now = utcnow()
-    pair = session.get(Pair, body.pair_id)
-    if pair is None:
-        raise NotFound(f"pair {body.pair_id} does not exist")
-    lease = leases_repo.for_pair(session, body.pair_id, lock=True)
-    if lease is None or lease.labeler_id != labeler_id:
-        if labels_repo.by_pair_and_labeler(session, body.pair_id, labeler_id) is not None:
-            raise Conflict(f"you already labelled pair {body.pair_id}")
-        if lease is None:
-            raise Conflict(
-                f"you hold no lease on pair {body.pair_id}; get a pair from GET /api/v1/pairs/next"
-            )
-        raise Conflict(f"pair {body.pair_id} is leased to another labeler")
-    if lease.expires_at <= now:
-        raise Conflict(
-            f"your lease on pair {body.pair_id} expired at {lease.expires_at.isoformat()}; "
-            "get a new pair from GET /api/v1/pairs/next"
-        )
-
-    if body.choice == Choice.not_sure:
-        preferred = None
-    elif body.choice == Choice.left:
-        preferred = lease.left_trajectory_id
-    else:
-        preferred = (
-            pair.trajectory_b_id if lease.left_trajectory_id == pair.trajectory_a_id else pair.trajectory_a_id
-        )
-
-    label = labels_repo.add(
-        session,
-        Label(
-            pair_id=pair.id,
-            labeler_id=labeler_id,
-            choice=body.choice,
-            left_trajectory_id=lease.left_trajectory_id,
-            preferred_trajectory_id=preferred,
-            watch_ms=body.watch_ms,
-            tags=list(body.tags),
-            client_token=body.client_token,
-            created_at=now,
-        ),
-    )
-    if not labels_repo.count_one_more(session, pair.id):
-        raise Conflict(f"pair {pair.id} already has all {pair.labels_wanted} labels it wants")
-    leases_repo.release(session, lease)
-    return label
+    session.flush()

@@ -14,9 +14,10 @@ from sqlalchemy.orm import Session
 
 from server.artifacts import ArtifactStore
 from server.db.base import utcnow
-from server.db.models import Lease, Pair, Role, Trajectory, User, VideoStatus
+from server.db.models import Lease, Pair, Role, Trajectory, VideoStatus
 from server.db.session import begin_write
 from server.repositories import trajectories as trajectories_repo
+from server.repositories.users import Principal
 from server.services.errors import Invalid
 
 TASK_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
@@ -156,7 +157,7 @@ def create_uploaded(
     return trajectory
 
 
-def may_view(session: Session, user: User, trajectory_id: int) -> bool:
+def may_view(session: Session, user: Principal, trajectory_id: int) -> bool:
     """Admins see every trajectory; a labeler only the two of the pair they hold right now."""
     if user.role == Role.admin:
         return True

@@ -84,3 +84,35 @@ def test_fifty_concurrent_labelers_never_share_a_lease_and_fill_every_pair(
         spans.sort()
         for (_s1, e1, w1), (s2, _e2, w2) in zip(spans, spans[1:], strict=False):
             assert e1 <= s2 or w1 == w2, "two labelers held the same pair at once"
+
+
+@pytest.mark.slow
+def test_a_crowd_larger_than_the_connection_pool_queues_instead_of_failing(
+    live_server, make_user, make_batch
+):
+    """150 requests at once against a server with 2-3 pooled connections and 40 request threads.
+
+    A request must hold a connection only while it runs. Before, it kept the one its
+    authentication had opened while it queued for a thread, and one that had answered kept its
+    own until a thread was free to close its session: a crowd larger than the thread pool ran
+    the connection pool dry, and requests failed with 500 after the pool timeout.
+    """
+    live_server.stop()
+    live_server.env |= {"DEXPREFS_DATABASE_POOL_SIZE": "1", "DEXPREFS_DATABASE_POOL_TIMEOUT": "3"}
+    live_server.start()
+    make_batch(n_pairs=20)
+    labelers = [make_user() for _ in range(10)]
+
+    async def reload_page(http: httpx.AsyncClient, headers: dict[str, str]) -> list[int]:
+        # The same labeler asking again gets the pair they hold: every answer must be 200.
+        return [(await http.get("/api/v1/pairs/next", headers=headers)).status_code for _ in range(10)]
+
+    async def crowd() -> list[int]:
+        limits = httpx.Limits(max_connections=150)
+        async with httpx.AsyncClient(base_url=live_server.url, timeout=60, limits=limits) as http:
+            loops = [reload_page(http, labeler.headers) for labeler in labelers for _ in range(15)]
+            return [code for codes in await asyncio.gather(*loops) for code in codes]
+
+    codes = asyncio.run(crowd())
+    assert len(codes) == 1500
+    assert set(codes) == {200}, {code: codes.count(code) for code in set(codes)}

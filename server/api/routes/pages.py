@@ -12,7 +12,8 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 
 from server.api.deps import SESSION_COOKIE, ArtifactStoreDep, OptionalUser, SessionDep, SettingsDep
-from server.db.models import Role, User
+from server.db.models import Role
+from server.repositories.users import Principal
 from server.schemas.iterations import PHASES
 from server.security import create_access_token
 from server.services import dashboard
@@ -97,7 +98,7 @@ def _safe_next(target: str) -> str:
 
 
 def _admin_page(
-    request: Request, user: User | None, template: str, context: Callable[[], dict[str, object]]
+    request: Request, user: Principal | None, template: str, context: Callable[[], dict[str, object]]
 ) -> Response:
     """Admin pages: log in first (back here afterwards); labelers get 403. The context is built only
     once the user is let in."""

@@ -6,7 +6,6 @@ from fastapi import APIRouter, Query, Response, status
 
 from server.api.deps import CurrentLabeler, SessionDep, SettingsDep
 from server.api.media_urls import media_url
-from server.repositories import trajectories as trajectories_repo
 from server.schemas.pairs import PairPublic, PairSide
 from server.services.labeling import next_pair, release_pair
 
@@ -28,14 +27,13 @@ def get_next_pair(
     leased = next_pair(session, labeler.id, settings.lease_seconds, exclude)
     if leased is None:
         return Response(status_code=status.HTTP_204_NO_CONTENT)
-    trajectories = trajectories_repo.by_ids(session, [leased.left_trajectory_id, leased.right_trajectory_id])
 
     def side(trajectory_id: int) -> PairSide:
-        trajectory = trajectories[trajectory_id]
+        video_path, poster_path = leased.media[trajectory_id]
         return PairSide(
             trajectory_id=trajectory_id,
-            video_url=media_url(trajectory.video_path, settings),
-            poster_url=media_url(trajectory.poster_path, settings),
+            video_url=media_url(video_path, settings),
+            poster_url=media_url(poster_path, settings),
         )
 
     return PairPublic(

@@ -1,9 +1,10 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, status
+from fastapi import APIRouter, HTTPException, status
 
 from server.api.deps import AdminDep, CurrentUser, SessionDep
 from server.db.models import User
+from server.repositories import users as users_repo
 from server.schemas.users import UserCreate, UserPublic
 from server.services.users import create_user
 
@@ -20,7 +21,10 @@ def add_user(body: UserCreate, session: SessionDep, _admin: AdminDep):
 
 
 @router.get("/me", response_model=UserPublic, response_model_exclude_none=True)
-def me(user: CurrentUser):
+def me(caller: CurrentUser, session: SessionDep):
+    user = users_repo.by_id(session, caller.id)
+    if user is None:  # deleted since the token was issued
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "this account no longer exists")
     return to_public(user)
 
 
