@@ -1,13 +1,21 @@
 """Label API under load: N concurrent labelers (httpx, async) against a real server process.
 
 Each client loops GET /api/v1/pairs/next -> POST /api/v1/labels; one "round" is both requests.
-Reports p50/p99 round latency and labels/s, on SQLite and on PostgreSQL (when reachable).
+Two loads per database:
+- saturated: every client starts its next round as soon as the last one ends (labels/s, and
+  the latency that queueing at that throughput gives: by Little's law the mean round is
+  clients / throughput, so p99 < 50 ms at 200 such clients would need > 4000 labels/s);
+- paced: each client starts a round every ``clients / rate`` seconds (an offered load of
+  ``--rate`` labels/s, default 100: 200 people answering every 2 s), p50/p99 latency.
+The baseline is the same load against ``bench/lib/noop_label_server.py`` (the same routes,
+token check and validation, no database) with the same worker count, in the same run: the
+ceiling that HTTP, FastAPI and the load generator leave on this machine. The ratio is the real
+server's saturated labels/s over it.
 
-    .venv/bin/python bench/label_api.py [--clients 200] [--seconds 15] [--workers 2] [--db sqlite,postgresql]
+    .venv/bin/python bench/label_api.py [--clients 200] [--seconds 15] [--workers 2] [--rate 100] [--db sqlite,postgresql]
 
-The clients run on the same 2-core machine as the server, so they take CPU from it: the numbers
-are a lower bound for a server with its own machine. Goal: p99 < 50 ms at 200 clients, >= 1000
-labels/s. Last line: one JSON object.
+The clients run on the same 2-core machine as the server, so they take CPU from it. Goal: p99 <
+50 ms at 200 clients, >= 1000 labels/s. Last line: one JSON object.
 """
 
 from __future__ import annotations
@@ -16,12 +24,14 @@ import argparse
 import asyncio
 import json
 import os
+import random
 import socket
 import subprocess
 import sys
 import tempfile
 import time
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -34,7 +44,9 @@ sys.path.insert(0, str(ROOT))
 
 from bench.lib.seeding import PASSWORD, seed  # noqa: E402
 from server.migrate import upgrade  # noqa: E402
+from server.security import create_access_token  # noqa: E402
 
+SECRET = "bench-" + "k" * 40
 PG_ADMIN_URL = os.environ.get(
     "DEXPREFS_BENCH_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:55432/postgres"
 )
@@ -52,10 +64,25 @@ async def login(http: httpx.AsyncClient, name: str) -> dict[str, str]:
 
 
 async def labeler(
-    http: httpx.AsyncClient, headers: dict[str, str], stop_at: float, rounds: list[float], errors: list[str]
+    http: httpx.AsyncClient,
+    headers: dict[str, str],
+    stop_at: float,
+    rounds: list[float],
+    errors: list[str],
+    period: float | None = None,
 ) -> None:
-    while time.perf_counter() < stop_at:
+    """Label until ``stop_at``; with ``period``, start a round every ``period`` seconds (from a
+    random phase, so that the clients do not start in step) instead of back to back."""
+    next_start = time.perf_counter() + (random.uniform(0, period) if period else 0)
+    while True:
+        if period:
+            if next_start >= stop_at:
+                return
+            await asyncio.sleep(max(0.0, next_start - time.perf_counter()))
+            next_start += period
         start = time.perf_counter()
+        if start >= stop_at:
+            return
         pair = await http.get("/api/v1/pairs/next", headers=headers)
         if pair.status_code == 204:
             return
@@ -70,47 +97,103 @@ async def labeler(
         rounds.append(time.perf_counter() - start)
 
 
-async def load(base: str, clients: int, seconds: float) -> tuple[list[float], list[str], float]:
+@dataclass
+class Load:
+    labels_per_s: float
+    p50_ms: float
+    p99_ms: float
+    errors: int
+
+    def line(self) -> str:
+        return f"{self.labels_per_s} labels/s, round p50 {self.p50_ms} ms, p99 {self.p99_ms} ms, errors {self.errors}"
+
+
+def _summary(rounds: list[float], errors: list[str], elapsed: float) -> Load:
+    latencies = np.array(rounds) * 1000
+    p50, p99 = (float(np.percentile(latencies, q)) for q in (50, 99)) if rounds else (float("nan"),) * 2
+    return Load(round(len(rounds) / elapsed, 1), round(p50, 2), round(p99, 2), len(errors))
+
+
+async def load(
+    base: str, tokens: list[str], seconds: float, rate: float, first_username: str | None
+) -> tuple[Load, Load]:
+    """``(saturated, paced)`` for one server, each measured for ``seconds`` after a warm-up."""
     # One client (and connection) per labeler, as browsers are: one shared httpx pool of 200
     # connections costs the load generator more CPU than the server spends (its throughput fell
     # from 570 to 169 rounds/s against a no-op app when going from 10 to 200 clients).
-    https = [httpx.AsyncClient(base_url=base, timeout=60) for _ in range(clients)]
+    https = [httpx.AsyncClient(base_url=base, timeout=60) for _ in tokens]
     try:
-        # Log in first, a few at a time (argon2 is slow on purpose), then measure only labeling.
-        tokens: list[dict[str, str]] = []
-        for start in range(0, clients, 8):
-            tokens += await asyncio.gather(
-                *(login(https[i], f"bench-{i}") for i in range(start, min(start + 8, clients)))
+        headers = [{"Authorization": f"Bearer {token}"} for token in tokens]
+        if first_username is not None:
+            # One real login, so that the password flow is part of every run; the other tokens
+            # are minted (200 argon2 logins take half a minute and are not what is measured).
+            headers[0] = await login(https[0], first_username)
+        results = []
+        for period in (None, len(tokens) / rate):
+            errors: list[str] = []
+            warm_stop = time.perf_counter() + 2
+            await asyncio.gather(
+                *(
+                    labeler(http, h, warm_stop, [], errors, period)
+                    for http, h in zip(https, headers, strict=True)
+                )
             )
-        print(
-            f"  {clients} clients logged in; 2 s warm-up, then {seconds:g} s measured",
-            file=sys.stderr,
-            flush=True,
-        )
-        errors: list[str] = []
-        warm_stop = time.perf_counter() + 2
-        await asyncio.gather(
-            *(
-                labeler(http, headers, warm_stop, [], errors)
-                for http, headers in zip(https, tokens, strict=True)
+            errors.clear()
+            rounds: list[float] = []
+            started = time.perf_counter()
+            stop_at = started + seconds
+            await asyncio.gather(
+                *(
+                    labeler(http, h, stop_at, rounds, errors, period)
+                    for http, h in zip(https, headers, strict=True)
+                )
             )
-        )
-        errors.clear()
-        rounds: list[float] = []
-        started = time.perf_counter()
-        stop_at = started + seconds
-        await asyncio.gather(
-            *(
-                labeler(http, headers, stop_at, rounds, errors)
-                for http, headers in zip(https, tokens, strict=True)
-            )
-        )
-        return rounds, errors, time.perf_counter() - started
+            results.append(_summary(rounds, errors, time.perf_counter() - started))
+        return results[0], results[1]
     finally:
         await asyncio.gather(*(http.aclose() for http in https))
 
 
-def run_one(kind: str, clients: int, seconds: float, workers: int) -> dict[str, float | int | str]:
+def serve(app: list[str], env: dict[str, str], workers: int) -> tuple[subprocess.Popen, str]:
+    port = free_port()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", *app, "--port", str(port), "--workers", str(workers),
+         "--log-level", "warning", "--no-access-log", "--timeout-keep-alive", "60"],
+        cwd=ROOT, env=env,
+    )  # fmt: skip
+    base = f"http://127.0.0.1:{port}"
+    for _ in range(300):
+        try:
+            if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            time.sleep(0.1)
+    return server, base
+
+
+def stop(server: subprocess.Popen) -> None:
+    server.terminate()
+    try:
+        server.wait(20)
+    except subprocess.TimeoutExpired:
+        server.kill()  # a graceful stop waits for keep-alive connections; never leave it behind
+        server.wait()
+
+
+def run_baseline(clients: int, seconds: float, workers: int, rate: float) -> tuple[Load, Load]:
+    env = os.environ | {"DEXPREFS_SECRET_KEY": SECRET}
+    server, base = serve(["bench.lib.noop_label_server:app"], env, workers)
+    try:
+        tokens = [create_access_token(i + 1, SECRET, 60)[0] for i in range(clients)]
+        saturated, paced = asyncio.run(load(base, tokens, seconds, rate, None))
+    finally:
+        stop(server)
+    print(f"{'no-op':10s} clients={clients} workers={workers}: saturated {saturated.line()}", flush=True)
+    print(f"{'':10s} paced at {rate:g} labels/s: {paced.line()}", flush=True)
+    return saturated, paced
+
+
+def run_one(kind: str, clients: int, seconds: float, workers: int, rate: float) -> tuple[Load, Load]:
     tmp = Path(tempfile.mkdtemp(prefix=f"bench-label-{kind}-"))
     if kind == "sqlite":
         url = f"sqlite:///{tmp / 'bench.sqlite'}"
@@ -129,55 +212,29 @@ def run_one(kind: str, clients: int, seconds: float, workers: int) -> dict[str, 
             admin.dispose()
 
     upgrade(url)
-    seed(url, labelers=clients, pairs=int(4000 * seconds) + 5000)
-    port = free_port()
+    seeded = seed(url, labelers=clients, pairs=int(4000 * seconds) + int(rate * seconds) + 5000)
+    engine = create_engine(url)
+    with engine.connect() as connection:
+        ids = dict(connection.execute(text("SELECT username, id FROM user_account")).all())
+    engine.dispose()
+    tokens = [create_access_token(ids[n], SECRET, 60)[0] for n in seeded.labeler_names]
     env = os.environ | {
         "DEXPREFS_DATABASE_URL": url,
         "DEXPREFS_BROKER_URL": "memory://",
         "DEXPREFS_ARTIFACTS_DIR": str(tmp / "artifacts"),
-        "DEXPREFS_SECRET_KEY": "bench-" + "k" * 40,
+        "DEXPREFS_SECRET_KEY": SECRET,
         "DEXPREFS_ENVIRONMENT": "test",
     }
-    server = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory", "--port", str(port),
-         "--workers", str(workers), "--log-level", "warning", "--no-access-log", "--timeout-keep-alive", "60"],
-        cwd=ROOT, env=env,
-    )  # fmt: skip
+    server, base = serve(["server.app:create_app", "--factory"], env, workers)
     try:
-        base = f"http://127.0.0.1:{port}"
-        for _ in range(300):
-            try:
-                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
-        rounds, errors, elapsed = asyncio.run(load(base, clients, seconds))
+        saturated, paced = asyncio.run(load(base, tokens, seconds, rate, seeded.labeler_names[0]))
     finally:
-        server.terminate()
-        try:
-            server.wait(20)
-        except subprocess.TimeoutExpired:
-            server.kill()  # a graceful stop waits for keep-alive connections; never leave it behind
-            server.wait()
+        stop(server)
         if drop:
             drop()
-    latencies = np.array(rounds) * 1000
-    result = {
-        "db": kind,
-        "clients": clients,
-        "workers": workers,
-        "labels": len(rounds),
-        "labels_per_s": round(len(rounds) / elapsed, 1),
-        "p50_ms": round(float(np.percentile(latencies, 50)), 2) if len(rounds) else float("nan"),
-        "p99_ms": round(float(np.percentile(latencies, 99)), 2) if len(rounds) else float("nan"),
-        "errors": len(errors),
-    }
-    print(
-        f"{kind:10s} clients={clients} workers={workers}: {result['labels_per_s']} labels/s, "
-        f"round p50 {result['p50_ms']} ms, p99 {result['p99_ms']} ms, errors {len(errors)}",
-        flush=True,
-    )
-    return result
+    print(f"{kind:10s} clients={clients} workers={workers}: saturated {saturated.line()}", flush=True)
+    print(f"{'':10s} paced at {rate:g} labels/s: {paced.line()}", flush=True)
+    return saturated, paced
 
 
 def postgres_reachable() -> bool:
@@ -196,27 +253,35 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=200)
     parser.add_argument("--seconds", type=float, default=15)
     parser.add_argument("--workers", type=int, default=2, help="uvicorn worker processes")
+    parser.add_argument("--rate", type=float, default=100, help="offered labels/s of the paced load")
     parser.add_argument("--db", default="sqlite,postgresql")
     args = parser.parse_args()
 
-    results = []
+    baseline, _ = run_baseline(args.clients, args.seconds, args.workers, args.rate)
+    results: dict[str, tuple[Load, Load]] = {}
     for kind in args.db.split(","):
         if kind == "postgresql" and not postgres_reachable():
             print(f"postgresql: not reachable at {PG_ADMIN_URL} (make services-start), skipped", flush=True)
             continue
-        results.append(run_one(kind, args.clients, args.seconds, args.workers))
-    sqlite = next((r for r in results if r["db"] == "sqlite"), results[0])
+        results[kind] = run_one(kind, args.clients, args.seconds, args.workers, args.rate)
+    headline = "sqlite" if "sqlite" in results else next(iter(results))
+    value = results[headline][0].labels_per_s
     print(
         json.dumps(
             {
-                "metric": f"labels_per_s_{sqlite['db']}_{args.clients}_clients",
-                "value": sqlite["labels_per_s"],
-                "baseline": None,
-                "ratio": None,
+                "metric": f"labels_per_s_{headline}_{args.clients}_clients",
+                "value": value,
+                "baseline": baseline.labels_per_s,
+                "ratio": round(value / baseline.labels_per_s, 3),
                 "unit": "labels/s",
-                "p99_ms": {r["db"]: r["p99_ms"] for r in results},
-                "p50_ms": {r["db"]: r["p50_ms"] for r in results},
-                "labels_per_s": {r["db"]: r["labels_per_s"] for r in results},
+                "workers": args.workers,
+                "labels_per_s": {k: saturated.labels_per_s for k, (saturated, _) in results.items()},
+                "p99_ms": {k: saturated.p99_ms for k, (saturated, _) in results.items()},
+                "paced_rate": args.rate,
+                "paced_p50_ms": {k: paced.p50_ms for k, (_, paced) in results.items()},
+                "paced_p99_ms": {k: paced.p99_ms for k, (_, paced) in results.items()},
+                "paced_labels_per_s": {k: paced.labels_per_s for k, (_, paced) in results.items()},
+                "errors": {k: saturated.errors + paced.errors for k, (saturated, paced) in results.items()},
             }
         )
     )

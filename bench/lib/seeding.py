@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from sqlalchemy import String, cast, create_engine, insert, literal, select
+from sqlalchemy import String, cast, create_engine, insert, literal, select, text
 
 from server.db.base import utcnow
 from server.db.models import Batch, BatchPurpose, Choice, Label, Pair, Role, Trajectory, User
@@ -136,6 +136,11 @@ def seed(
             if rows:
                 connection.execute(insert(Label), rows)
                 labels += len(rows)
+    with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as connection:
+        # Statistics, as autovacuum keeps them for a table that grew over time: without them
+        # PostgreSQL plans the queue query as a scan and sort of every pair (25-70 ms at 60k
+        # pairs instead of 0.5 ms) until autovacuum gets round to the fresh tables.
+        connection.execute(text("ANALYZE"))
     engine.dispose()
     return Seeded(batch_id, names, pairs, labels)
 

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import Row, and_, bindparam, delete, exists, or_, select, update
+from sqlalchemy import Row, and_, bindparam, delete, exists, literal_column, or_, select, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -82,7 +82,10 @@ def _candidates(lock: bool):  # noqa: ANN202 - a Select of PAIR_COLUMNS + labels
     )
     query = (
         select(*PAIR_COLUMNS, pair_table.c.labels_missing)
-        .where(pair_table.c.labels_missing > 0, ~labelled_by_me, ~held_by_other)
+        # A literal 0, not a bound parameter: a plan made without the value (PostgreSQL's
+        # generic plans of prepared statements) can then still prove that the partial index
+        # ix_pair_queue (WHERE labels_missing > 0) covers the query.
+        .where(pair_table.c.labels_missing > literal_column("0"), ~labelled_by_me, ~held_by_other)
         .where(
             or_(pair_table.c.repeat_for_id.is_(None), pair_table.c.repeat_for_id == bindparam("labeler_id"))
         )
