@@ -8,6 +8,12 @@ where iteration_s covers collection (policy inference + env stepping + storage),
 Checkpoint writing and env construction are excluded. Rounds alternate baseline and PPO (PPO resumes
 its run each round) so load from other processes hits both alike; medians are reported.
 
+It also times the networks alone: the forward passes of collection and the forward + backward +
+Adam steps of the update, with the same nets, batch and minibatch sizes on random tensors and no
+PPO bookkeeping. No PPO implementation on this CPU can beat `N * rollout_steps / (sim time of
+one iteration + that network time)`; its ratio to the baseline (`bound_ratio`) says whether the
+goal is reachable at all with these nets.
+
 Goal: ratio = ppo / baseline >= 0.6. The last line printed is one JSON object
 `{"metric", "value", "baseline", "ratio", "unit"}`.
 
@@ -44,6 +50,36 @@ def sim_steps_per_s(task: str, num_envs: int, steps: int, seed: int) -> float:
     for k in range(1, steps + 1):
         env.step(actions[k])
     return num_envs * steps / (time.perf_counter() - t0)
+
+
+def network_seconds_per_iteration(cfg: Any, obs_dim: int, act_dim: int, repeats: int = 3) -> float:
+    """Median seconds of one iteration's network work alone: ``rollout_steps`` policy + value
+    forward passes on N observations, then ``num_epochs x num_minibatches`` forward, backward
+    and Adam steps of actor and critic on minibatches of ``N * rollout_steps / num_minibatches``."""
+    import torch
+
+    from worker.training.ppo.networks import Agent
+
+    agent = Agent(obs_dim, act_dim, cfg.actor_hidden, cfg.critic_hidden)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4)
+    n, batch = cfg.num_envs, cfg.num_envs * cfg.rollout_steps
+    minibatch = batch // cfg.num_minibatches
+    obs_step = torch.randn(n, obs_dim)
+    obs_mb, actions_mb = torch.randn(minibatch, obs_dim), torch.randn(minibatch, act_dim)
+    times = []
+    for _ in range(repeats + 1):  # the first repeat warms torch up
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            for _ in range(cfg.rollout_steps):
+                agent.distribution(obs_step).sample()
+                agent.value(obs_step)
+        for _ in range(cfg.num_epochs * cfg.num_minibatches):
+            loss = -agent.log_prob(obs_mb, actions_mb).mean() + agent.value(obs_mb).square().mean()
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times[1:])
 
 
 def main() -> None:
@@ -98,6 +134,8 @@ def main() -> None:
             file=sys.stderr,
         )
 
+    probe = sim.make(args.task, num_envs=1, seed=args.seed)
+    network_s = network_seconds_per_iteration(base, probe.obs_dim, probe.act_dim)
     sec_per_iter = statistics.median(x["iteration_s"] for x in iteration_rows)
     collect_s = statistics.median(x["collect_s"] for x in iteration_rows)
     update_s = statistics.median(x["update_s"] for x in iteration_rows)
@@ -112,6 +150,12 @@ def main() -> None:
         f"PPO (collect + update): {ppo:.1f} env steps/s; {sec_per_iter:.3f} s per iteration "
         f"(collect {collect_s:.3f} s, update {update_s:.3f} s)"
     )
+    batch = base.num_envs * base.rollout_steps
+    bound = batch / (batch / baseline + network_s)
+    print(
+        f"networks alone: {network_s:.3f} s per iteration ({network_s / sec_per_iter:.0%} of PPO's), so at "
+        f"most about {bound:.1f} env steps/s (ratio {bound / baseline:.3f}) for any PPO with these nets here"
+    )
     print(
         json.dumps(
             {
@@ -120,6 +164,8 @@ def main() -> None:
                 "baseline": round(baseline, 2),
                 "ratio": round(ppo / baseline, 4),
                 "unit": "env_steps/s",
+                "network_s_per_iteration": round(network_s, 4),
+                "bound_ratio": round(bound / baseline, 4),
             }
         )
     )
