@@ -25,6 +25,7 @@ import asyncio
 import json
 import os
 import random
+import shutil
 import socket
 import subprocess
 import sys
@@ -232,6 +233,7 @@ def run_one(kind: str, clients: int, seconds: float, workers: int, rate: float) 
         stop(server)
         if drop:
             drop()
+        shutil.rmtree(tmp, ignore_errors=True)
     print(f"{kind:10s} clients={clients} workers={workers}: saturated {saturated.line()}", flush=True)
     print(f"{'':10s} paced at {rate:g} labels/s: {paced.line()}", flush=True)
     return saturated, paced
