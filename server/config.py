@@ -90,6 +90,10 @@ class Settings(BaseSettings):
     stale_job_seconds: float = Field(default=60.0, gt=0)
     """A running job whose heartbeat is older than this lost its worker and is sent again."""
 
+    queued_job_seconds: float = Field(default=600.0, gt=0)
+    """A job still queued this long after its message went out is sent again (the message may be
+    lost; if it only waits behind busy workers, the extra copy does nothing)."""
+
     sqlite_synchronous: Literal["OFF", "NORMAL", "FULL"] = "NORMAL"
     """SQLite fsync policy in WAL mode. NORMAL never loses a commit when a process dies (what the
     kill test checks); FULL also survives a power cut at the cost of one fsync per commit."""

@@ -14,7 +14,10 @@ recorded) -> ``rendering`` -> ``labeling`` (a train batch of cross-policy pairs 
 
 ``reap_stale_jobs`` is the reaper: a ``running`` job whose heartbeat is older than
 ``stale_seconds`` lost its worker (the embedded broker never redelivers its message); it is sent
-again up to the retry limit, then marked failed with the reason.
+again up to the retry limit, then marked failed with the reason. A ``queued`` job whose message
+went out more than ``queued_seconds`` ago is sent again too: its message was lost (the sender
+died between commit and send, or the broker lost it), or it waits behind busy workers, and then
+the extra copy finds the job running or done and does nothing (``worker.jobs.JobNotClaimed``).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import and_, or_, select
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
@@ -50,6 +53,7 @@ PHASE_JOB_KIND = {
     "training_rm": TRAIN_RM,
 }
 STALE_SECONDS = 60.0
+QUEUED_SECONDS = 600.0
 """A running job whose heartbeat (every 5 s) is this old has lost its worker."""
 DEFAULT_MAX_ATTEMPTS = 3
 STOPPED = ("cancelled", "failed")
@@ -127,6 +131,7 @@ def _settled(step: _Step, jobs: list[Job]) -> bool:
                     f"job {job.id} ({job.kind} {job.target_id}) failed after {job.attempts} attempt(s): {reason}"
                 )
             job.status = JobStatus.queued
+            job.queued_at = utcnow()
             job.message = f"sent again after attempt {job.attempts} failed: {reason}"
             step.outbox.append((job.kind, task_args(job, step.config)))
     return done
@@ -374,19 +379,27 @@ def reap_stale_jobs(
     send: Send,
     *,
     stale_seconds: float = STALE_SECONDS,
+    queued_seconds: float = QUEUED_SECONDS,
     iteration_id: int | None = None,
     now: datetime | None = None,
 ) -> list[Reaped]:
     """Send again (or, past the retry limit, fail with the reason) every running job whose heartbeat
-    stopped more than ``stale_seconds`` ago. Jobs of cancelled and failed iterations are left alone;
-    a done iteration still runs its evaluation job."""
-    cutoff = (now or utcnow()) - timedelta(seconds=stale_seconds)
+    stopped more than ``stale_seconds`` ago, and send again every job still queued more than
+    ``queued_seconds`` after its message went out. Jobs of cancelled and failed iterations are
+    left alone; a done iteration still runs its evaluation job."""
+    now = now or utcnow()
+    stale_before = now - timedelta(seconds=stale_seconds)
+    queued_before = now - timedelta(seconds=queued_seconds)
     reaped: list[Reaped] = []
     outbox: list[tuple[str, tuple[Any, ...]]] = []
     with db.session() as session:
         begin_write(session)
         query = select(Job).where(
-            Job.status == JobStatus.running, Job.heartbeat_at < cutoff, Job.kind.in_(RESENDABLE)
+            Job.kind.in_(RESENDABLE),
+            or_(
+                and_(Job.status == JobStatus.running, Job.heartbeat_at < stale_before),
+                and_(Job.status == JobStatus.queued, Job.queued_at < queued_before),
+            ),
         )
         if iteration_id is not None:
             query = query.where(Job.iteration_id == iteration_id)
@@ -395,10 +408,18 @@ def reap_stale_jobs(
             if iteration is not None and iteration.status in STOPPED:
                 continue
             config = iteration.config if iteration is not None else {}
+            if job.status == JobStatus.queued:
+                waited = (now - job.queued_at).total_seconds() if job.queued_at else queued_seconds
+                job.queued_at = now
+                job.message = f"still queued {waited:.0f} s after its message was sent; sent again"
+                outbox.append((job.kind, task_args(job, config)))
+                reaped.append(Reaped(job.id, True, job.message))
+                continue
             limit = int(config.get("max_attempts", DEFAULT_MAX_ATTEMPTS))
             beat = job.heartbeat_at.isoformat(timespec="seconds") if job.heartbeat_at else "never"
             if job.attempts < limit:
                 job.status = JobStatus.queued
+                job.queued_at = now
                 job.message = (
                     f"heartbeat stopped (last {beat}); sent again after attempt {job.attempts} of {limit}"
                 )
@@ -416,9 +437,11 @@ def reap_stale_jobs(
     return reaped
 
 
-def tick(db: Database, send: Send, *, stale_seconds: float = STALE_SECONDS) -> dict[int, str | None]:
+def tick(
+    db: Database, send: Send, *, stale_seconds: float = STALE_SECONDS, queued_seconds: float = QUEUED_SECONDS
+) -> dict[int, str | None]:
     """Reap stale jobs, then advance every unfinished iteration (the periodic poll)."""
-    reap_stale_jobs(db, send, stale_seconds=stale_seconds)
+    reap_stale_jobs(db, send, stale_seconds=stale_seconds, queued_seconds=queued_seconds)
     with db.session() as session:
         ids = repo.running_ids(session)
     return {iteration_id: advance_iteration(db, iteration_id, send) for iteration_id in ids}

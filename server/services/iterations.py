@@ -327,6 +327,7 @@ def evaluate(
         lines = (job.error or "").strip().splitlines()
         reason = lines[0][:300] if lines else f"{job.status.value}, last heartbeat {job.heartbeat_at}"
         job.status = JobStatus.queued
+        job.queued_at = utcnow()
         job.message = f"sent again by a second evaluate after attempt {job.attempts}: {reason}"
         enqueue_after_commit(session, settings, EVALUATE_TASK, iteration.id, job.id)
     result = EvaluateAccepted(iteration_id=iteration.id, batch_id=batch.id, size=batch.size, job_id=job.id)

@@ -285,6 +285,36 @@ def test_the_reaper_resends_the_evaluation_of_a_done_iteration_not_jobs_of_a_can
         assert session.get(Job, training_id).status == JobStatus.running  # its iteration was cancelled
 
 
+def test_a_job_still_queued_long_after_its_message_is_sent_again_once_per_period(db):
+    """The sender can die between the commit that queued a job and the send (or the broker can
+    lose the message): the row says queued forever unless the reaper sends it again."""
+    send = Outbox()
+    iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
+    advance_iteration(db, iteration_id, send)
+    (lost,) = send.take()  # the message that never reached a worker
+    job_id = lost[1][1]
+    assert reap_stale_jobs(db, send, queued_seconds=600) == [] and send == []  # just sent
+
+    later = utcnow() + timedelta(seconds=601)
+    (reaped,) = reap_stale_jobs(db, send, queued_seconds=600, now=later)
+    assert reaped.job_id == job_id and reaped.resent and "still queued 60" in reaped.reason
+    assert send.take() == [lost]
+    with db.session() as session:
+        job = session.get(Job, job_id)
+        assert job.status == JobStatus.queued and job.attempts == 0  # no attempt was made
+        assert abs((job.queued_at - later).total_seconds()) < 1
+    # Sent again once per period, not on every poll.
+    assert reap_stale_jobs(db, send, queued_seconds=600, now=later + timedelta(seconds=30)) == []
+    assert len(reap_stale_jobs(db, send, queued_seconds=600, now=later + timedelta(seconds=601))) == 1
+    # A cancelled iteration's queued jobs stay as they are.
+    with db.session() as session:
+        session.get(Iteration, iteration_id).status = "cancelled"
+        session.commit()
+    send.take()
+    assert reap_stale_jobs(db, send, queued_seconds=600, now=later + timedelta(seconds=3600)) == []
+    assert send == []
+
+
 def test_an_unknown_task_fails_the_iteration_before_any_job(db):
     send = Outbox()
     iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver", "Juggle"]})

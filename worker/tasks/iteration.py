@@ -24,6 +24,7 @@ from worker.orchestrator import COLLECT, RESENDABLE, advance_iteration, reap_sta
 
 ITERATION_POLL_SECONDS = get_settings().iteration_poll_seconds
 STALE_JOB_SECONDS = get_settings().stale_job_seconds
+QUEUED_JOB_SECONDS = get_settings().queued_job_seconds
 
 app.conf.beat_schedule = {
     **(app.conf.beat_schedule or {}),
@@ -40,7 +41,13 @@ def advance(iteration_id: int) -> dict[str, object]:
     """Reap this iteration's stale jobs, then move it as far as its rows allow."""
     db = worker_database()
     try:
-        reaped = reap_stale_jobs(db, _send, stale_seconds=STALE_JOB_SECONDS, iteration_id=iteration_id)
+        reaped = reap_stale_jobs(
+            db,
+            _send,
+            stale_seconds=STALE_JOB_SECONDS,
+            queued_seconds=QUEUED_JOB_SECONDS,
+            iteration_id=iteration_id,
+        )
         phase = advance_iteration(db, iteration_id, _send)
         return {"iteration_id": iteration_id, "phase": phase, "reaped": [r.job_id for r in reaped]}
     finally:
@@ -52,7 +59,8 @@ def poll() -> dict[str, object]:
     """Reap every stale job and advance every unfinished iteration."""
     db = worker_database()
     try:
-        return {str(k): v for k, v in tick(db, _send, stale_seconds=STALE_JOB_SECONDS).items()}
+        phases = tick(db, _send, stale_seconds=STALE_JOB_SECONDS, queued_seconds=QUEUED_JOB_SECONDS)
+        return {str(k): v for k, v in phases.items()}
     finally:
         db.dispose()
 
