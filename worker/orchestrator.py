@@ -43,7 +43,7 @@ Send = Callable[..., None]
 
 PHASES = ("training_policies", "collecting", "rendering", "labeling", "training_rm", "done")
 TRAIN_POLICY = "ppo.train_policy"
-COLLECT = "iteration.collect"
+COLLECT = "sim.collect_trajectories"
 RENDER = "sim.render_trajectory"
 TRAIN_RM = "rm.train"
 PHASE_JOB_KIND = {
@@ -58,7 +58,7 @@ QUEUED_SECONDS = 600.0
 DEFAULT_MAX_ATTEMPTS = 3
 STOPPED = ("cancelled", "failed")
 """Iteration statuses that want no more work: the reaper leaves their jobs alone."""
-RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, "sim.collect_trajectories", EVALUATE)
+RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, EVALUATE)
 """Job kinds whose task is ``task(target_id, job_id, ...)``: the reaper can send them again."""
 
 
@@ -83,12 +83,14 @@ class _Step:
 
 def task_args(job: Job, config: dict[str, Any]) -> tuple[Any, ...]:
     """The arguments of the job's Celery task: ``(target_id, job_id, *extra)``."""
-    if job.kind == COLLECT:
+    if job.kind == COLLECT and job.iteration_id is not None:
+        # The iteration renders in its own phase, so the collection does not queue clips.
         return (
             job.target_id,
             job.id,
             int(config.get("rollouts_per_checkpoint", 5)),
             bool(config.get("collect_deterministic", True)),
+            False,
         )
     return (job.target_id, job.id)
 

@@ -37,7 +37,7 @@ EVALUABLE_PHASES = ("labeling", "training_rm", "done")
 """Phases in which every trajectory of the iteration is collected and rendered."""
 PHASE_JOB_KIND = {
     "training_policies": "ppo.train_policy",
-    "collecting": "iteration.collect",
+    "collecting": "sim.collect_trajectories",
     "rendering": "sim.render_trajectory",
     "training_rm": "rm.train",
 }

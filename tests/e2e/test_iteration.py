@@ -127,7 +127,7 @@ def _one_iteration_and_the_start_of_the_next(client, admin, labeler, log):
     marks["to_done"] = time.monotonic() - started
     assert all(p["state"] == "done" and p["current"] == p["total"] for p in detail["progress"])
     kinds = sorted({job["kind"] for job in detail["jobs"]})
-    assert kinds == ["iteration.collect", "ppo.train_policy", "rm.train", "sim.render_trajectory"]
+    assert kinds == ["ppo.train_policy", "rm.train", "sim.collect_trajectories", "sim.render_trajectory"]
     assert all(job["status"] == "succeeded" for job in detail["jobs"])
     assert len([j for j in detail["jobs"] if j["kind"] == "sim.render_trajectory"]) == 8
     rms = client.get("/api/v1/reward-models", headers=admin.headers).json()
@@ -197,7 +197,7 @@ def test_the_same_iteration_on_redis_with_a_sim_worker_and_a_train_worker(
         # Routing: training ran only on the train worker, rollouts and rendering only on the sim worker.
         sim_text, train_text = sim_log.read_text(), train_log.read_text()
         assert "ppo.train_policy" in train_text and "rm.train" in train_text
-        assert "sim.render_trajectory" in sim_text and "iteration.collect" in sim_text
+        assert "sim.render_trajectory" in sim_text and "sim.collect_trajectories" in sim_text
         assert "ppo.train_policy[" not in sim_text and "sim.render_trajectory[" not in train_text
     finally:
         app.state.db.dispose()

@@ -36,7 +36,7 @@ def test_the_dashboard_shows_a_running_iteration_and_refreshes(live_server, db, 
         session.add_all(policies)
         session.flush()
         done = JobStatus.succeeded
-        for kind in ("ppo.train_policy", "iteration.collect"):
+        for kind in ("ppo.train_policy", "sim.collect_trajectories"):
             session.add_all(
                 Job(kind=kind, target_id=p.id, iteration_id=iteration.id, status=done) for p in policies
             )

@@ -298,7 +298,7 @@ def build_evaluated_iteration(db, store: ArtifactStore, now=None) -> Built:
             )
             session.add(
                 Job(
-                    kind="iteration.collect",
+                    kind="sim.collect_trajectories",
                     target_id=policy.id,
                     iteration_id=second.id,
                     status=ok,
@@ -329,7 +329,7 @@ def build_evaluated_iteration(db, store: ArtifactStore, now=None) -> Built:
             )
             session.add(
                 Job(
-                    kind="iteration.collect",
+                    kind="sim.collect_trajectories",
                     target_id=policy.id,
                     iteration_id=first.id,
                     status=ok,

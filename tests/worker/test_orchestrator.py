@@ -76,7 +76,7 @@ def _play(db, sent, *, kept=True, fail=()):
                             policy_id=target, step=step, path=f"p/{target}/{step}", kept=kept and step == 2
                         )
                     )
-            elif name == "iteration.collect":
+            elif name == "sim.collect_trajectories":
                 checkpoint = session.get(Checkpoint, target)
                 policy = session.get(Policy, checkpoint.policy_id)
                 for seed in range(args[2]):
@@ -131,8 +131,8 @@ def test_a_first_iteration_goes_through_every_phase(db, make_user):
 
     assert advance_iteration(db, iteration_id, send) == "collecting"
     collect = send.take()
-    assert [name for name, _ in collect] == ["iteration.collect"] * 4 and all(
-        a[2] == 2 and a[3] is True for _, a in collect
+    assert [name for name, _ in collect] == ["sim.collect_trajectories"] * 4 and all(
+        a[2] == 2 and a[3] is True and a[4] is False for _, a in collect
     )
     with db.session() as session:
         row = session.get(Iteration, iteration_id)
@@ -140,7 +140,7 @@ def test_a_first_iteration_goes_through_every_phase(db, make_user):
         policies = session.scalars(select(Policy).where(Policy.iteration_id == iteration_id)).all()
         steps = {p.id: selected[str(p.id)]["step"] for p in policies}
         kept = {p.id: selected[str(p.id)]["kept"] for p in policies}
-        notes = session.scalars(select(Job.message).where(Job.kind == "iteration.collect")).all()
+        notes = session.scalars(select(Job.message).where(Job.kind == "sim.collect_trajectories")).all()
     assert sorted(steps.values()) == [2, 2, 4, 4] and sum(kept.values()) == 2
     assert sum(1 for n in notes if n and "fell back to its last" in n) == 2
     _play(db, collect)

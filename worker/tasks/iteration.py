@@ -14,13 +14,12 @@ from typing import Any
 
 from celery.signals import task_postrun, worker_ready
 
-from server.artifacts import ArtifactStore
 from server.config import get_settings
 from server.db.models import Job
 from server.jobs import send_now
 from worker.celery_app import app
-from worker.jobs import tracked_job, worker_database
-from worker.orchestrator import COLLECT, RESENDABLE, advance_iteration, reap_stale_jobs, tick
+from worker.jobs import worker_database
+from worker.orchestrator import RESENDABLE, advance_iteration, reap_stale_jobs, tick
 
 ITERATION_POLL_SECONDS = get_settings().iteration_poll_seconds
 STALE_JOB_SECONDS = get_settings().stale_job_seconds
@@ -61,26 +60,6 @@ def poll() -> dict[str, object]:
     try:
         phases = tick(db, _send, stale_seconds=STALE_JOB_SECONDS, queued_seconds=QUEUED_JOB_SECONDS)
         return {str(k): v for k, v in phases.items()}
-    finally:
-        db.dispose()
-
-
-@app.task(name=COLLECT, acks_late=True)
-def collect(
-    checkpoint_id: int, job_id: int | None = None, num_rollouts: int = 5, deterministic: bool = True
-) -> dict[str, object]:
-    """Roll out a checkpoint ``num_rollouts`` times (mean action, or sampled); rendering is the
-    orchestrator's next phase."""
-    from worker.policies import collect_checkpoint
-
-    settings = get_settings()
-    db = worker_database(settings)
-    try:
-        with tracked_job(db, COLLECT, checkpoint_id, job_id=job_id):
-            ids = collect_checkpoint(
-                db, ArtifactStore(settings.artifacts_dir), checkpoint_id, num_rollouts, deterministic
-            )
-        return {"checkpoint_id": checkpoint_id, "trajectory_ids": ids}
     finally:
         db.dispose()
 

@@ -32,8 +32,16 @@ def render_trajectory(trajectory_id: int, job_id: int | None = None) -> dict[str
 
 
 @app.task(name="sim.collect_trajectories", acks_late=True)
-def collect_trajectories(checkpoint_id: int, job_id: int | None = None) -> dict[str, object]:
-    """Roll out a kept checkpoint (5 trajectories) and queue their clips for rendering."""
+def collect_trajectories(
+    checkpoint_id: int,
+    job_id: int | None = None,
+    num_rollouts: int = 5,
+    deterministic: bool = True,
+    render: bool = True,
+) -> dict[str, object]:
+    """Roll out a checkpoint ``num_rollouts`` times (mean action, or sampled) and, with
+    ``render``, queue the clips for rendering. An iteration passes ``render=False``: rendering is
+    its next phase, with a job per clip."""
     from server.jobs import send_now
     from worker.policies import collect_checkpoint
 
@@ -41,9 +49,12 @@ def collect_trajectories(checkpoint_id: int, job_id: int | None = None) -> dict[
     db = worker_database(settings)
     try:
         with tracked_job(db, "sim.collect_trajectories", checkpoint_id, job_id=job_id):
-            ids = collect_checkpoint(db, ArtifactStore(settings.artifacts_dir), checkpoint_id)
-        for trajectory_id in ids:
-            send_now(settings, "sim.render_trajectory", trajectory_id)
+            ids = collect_checkpoint(
+                db, ArtifactStore(settings.artifacts_dir), checkpoint_id, num_rollouts, deterministic
+            )
+        if render:
+            for trajectory_id in ids:
+                send_now(settings, "sim.render_trajectory", trajectory_id)
         return {"checkpoint_id": checkpoint_id, "trajectory_ids": ids}
     finally:
         db.dispose()
