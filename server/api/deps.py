@@ -24,11 +24,13 @@ SESSION_COOKIE = "dexprefs_session"
 oauth2_scheme = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token", auto_error=False)
 
 
-def get_settings_dep(request: Request) -> Settings:
+# The dependencies below do no I/O, so they are coroutines: FastAPI runs a plain ``def``
+# dependency in the thread pool, and each such hop cost a labeling round measurable time.
+async def get_settings_dep(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_database(request: Request) -> Database:
+async def get_database(request: Request) -> Database:
     return request.app.state.db
 
 
@@ -47,7 +49,7 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
         session.close()
 
 
-def get_store(request: Request) -> ArtifactStore:
+async def get_store(request: Request) -> ArtifactStore:
     return request.app.state.store
 
 
@@ -114,7 +116,7 @@ async def optional_user(
     return principal
 
 
-def current_user(user: Annotated[Principal | None, Depends(optional_user)]) -> Principal:
+async def current_user(user: Annotated[Principal | None, Depends(optional_user)]) -> Principal:
     if user is None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
@@ -124,7 +126,7 @@ def current_user(user: Annotated[Principal | None, Depends(optional_user)]) -> P
     return user
 
 
-def admin_user(user: Annotated[Principal, Depends(current_user)]) -> Principal:
+async def admin_user(user: Annotated[Principal, Depends(current_user)]) -> Principal:
     if user.role != Role.admin:
         raise HTTPException(status.HTTP_403_FORBIDDEN, "admins only")
     return user
