@@ -137,7 +137,7 @@ def submit_label(
     The common case, a labeler answering the pair they hold, is three statements: delete the
     lease (which proves it was theirs and unexpired), count the label off the pair, insert the
     label. Anything else (a repeated ``client_token``, no lease, a full pair) rolls that back and
-    is explained by :func:`_explain_refusal`.
+    is explained by :func:`_refusal`.
     """
     rng = rng or random.SystemRandom()
     begin_write(session)
@@ -173,6 +173,8 @@ class _Stored:
 
 
 def _store_if_leased(session: Session, labeler_id: int, body: LabelCreate, now: datetime) -> _Stored | None:
+    """The label stored (not committed), or None when the labeler holds no unexpired lease on the
+    pair or the pair is full; then the caller rolls back whatever this did."""
     left = leases_repo.release_mine(session, body.pair_id, labeler_id, now)
     if left is None:
         return None
