@@ -12,13 +12,26 @@ half of a round's CPU went to constructing the ORM versions of the same queries)
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import Row, and_, bindparam, delete, exists, literal_column, or_, select, update
+from sqlalchemy import (
+    Row,
+    Select,
+    Table,
+    and_,
+    bindparam,
+    delete,
+    exists,
+    literal_column,
+    or_,
+    select,
+    update,
+)
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
+from sqlalchemy.sql.dml import Insert
 
 from server.db.models import Label, Lease, Pair, Trajectory
 
@@ -69,7 +82,8 @@ _EXTEND = (
 _PAIR_BY_ID = select(*PAIR_COLUMNS).where(pair_table.c.id == bindparam("pair_id"))
 
 
-def _candidates(lock: bool):  # noqa: ANN202 - a Select of PAIR_COLUMNS + labels_missing
+def _candidates(lock: bool) -> Select:
+    """The queue query: PAIR_COLUMNS and labels_missing of the open pairs a labeler may take."""
     labelled_by_me = exists().where(
         and_(label_table.c.pair_id == pair_table.c.id, label_table.c.labeler_id == bindparam("labeler_id"))
     )
@@ -105,7 +119,9 @@ def _candidates(lock: bool):  # noqa: ANN202 - a Select of PAIR_COLUMNS + labels
 _CANDIDATES = {True: _candidates(lock=True), False: _candidates(lock=False)}
 
 
-def _acquire(insert):  # noqa: ANN001, ANN202 - the dialect's insert() and its upsert statement
+def _acquire(insert: Callable[[Table], Insert]) -> Insert:
+    """The lease upsert, built with the dialect's ``insert`` (SQLite and PostgreSQL both have
+    ``ON CONFLICT .. DO UPDATE .. WHERE``)."""
     statement = insert(lease_table).values(
         pair_id=bindparam("p_id"),
         labeler_id=bindparam("labeler_id"),

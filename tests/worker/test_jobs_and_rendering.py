@@ -9,7 +9,7 @@ from sqlalchemy import select
 
 from server.artifacts import ArtifactStore
 from server.db.base import utcnow
-from server.db.models import Job, JobStatus, Trajectory, VideoStatus
+from server.db.models import Checkpoint, Job, JobStatus, Policy, Trajectory, VideoStatus
 from server.services.trajectories import create_uploaded
 from worker.jobs import LIVE_HEARTBEAT_SECONDS, JobNotClaimed, tracked_job
 
@@ -84,6 +84,41 @@ def test_the_celery_task_skips_a_duplicate_message(db, settings_env):
     result = render_trajectory(12345, done)  # no such trajectory: any work would raise
     assert result == {"skipped": f"job {done} (test.work 9) already succeeded; nothing to do"}
     assert _attempts(db, done) == (JobStatus.succeeded, 1)
+
+
+def test_collect_trajectories_queues_renders_unless_an_iteration_asks_it_not_to(
+    db, settings_env, monkeypatch
+):
+    """The issue's sim.collect_trajectories(checkpoint_id) queues the clips for rendering; an
+    iteration sends render=False, because rendering is its next phase with a job per clip."""
+    from worker.tasks import sim as sim_tasks
+
+    with db.session() as session:
+        policy = Policy(task="HandOver", seed=1)
+        session.add(policy)
+        session.flush()
+        checkpoint = Checkpoint(policy_id=policy.id, step=10, path="checkpoints/p/10", kept=True)
+        session.add(checkpoint)
+        session.flush()
+        for _ in range(2):  # collected before: the task returns them instead of rolling out again
+            session.add(
+                Trajectory(
+                    task="HandOver", length=12, n_hands=2, npz_path="x.npz", checkpoint_id=checkpoint.id
+                )
+            )
+        session.commit()
+        checkpoint_id = checkpoint.id
+        trajectory_ids = sorted(session.scalars(select(Trajectory.id)).all())
+    sent: list[tuple[str, tuple]] = []
+    monkeypatch.setattr("server.jobs.send_now", lambda _settings, name, *args: sent.append((name, args)))
+
+    result = sim_tasks.collect_trajectories(checkpoint_id)
+    assert result == {"checkpoint_id": checkpoint_id, "trajectory_ids": trajectory_ids}
+    assert sent == [("sim.render_trajectory", (i,)) for i in trajectory_ids]
+
+    sent.clear()
+    again = sim_tasks.collect_trajectories(checkpoint_id, None, 5, False, False)
+    assert again["trajectory_ids"] == trajectory_ids and sent == []
 
 
 @pytest.mark.slow
