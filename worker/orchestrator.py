@@ -53,8 +53,9 @@ PHASE_JOB_KIND = {
     "training_rm": TRAIN_RM,
 }
 STALE_SECONDS = 60.0
-QUEUED_SECONDS = 600.0
 """A running job whose heartbeat (every 5 s) is this old has lost its worker."""
+QUEUED_SECONDS = 600.0
+"""A queued job whose message went out this long ago is sent again (the message may be lost)."""
 DEFAULT_MAX_ATTEMPTS = 3
 STOPPED = ("cancelled", "failed")
 """Iteration statuses that want no more work: the reaper leaves their jobs alone."""
@@ -410,21 +411,17 @@ def reap_stale_jobs(
             if iteration is not None and iteration.status in STOPPED:
                 continue
             config = iteration.config if iteration is not None else {}
-            if job.status == JobStatus.queued:
-                waited = (now - job.queued_at).total_seconds() if job.queued_at else queued_seconds
-                job.queued_at = now
-                job.message = f"still queued {waited:.0f} s after its message was sent; sent again"
-                outbox.append((job.kind, task_args(job, config)))
-                reaped.append(Reaped(job.id, True, job.message))
-                continue
             limit = int(config.get("max_attempts", DEFAULT_MAX_ATTEMPTS))
             beat = job.heartbeat_at.isoformat(timespec="seconds") if job.heartbeat_at else "never"
-            if job.attempts < limit:
-                job.status = JobStatus.queued
-                job.queued_at = now
-                job.message = (
-                    f"heartbeat stopped (last {beat}); sent again after attempt {job.attempts} of {limit}"
-                )
+            if job.status == JobStatus.queued or job.attempts < limit:
+                if job.status == JobStatus.queued:  # queued_at < queued_before, so it is set
+                    waited = (now - job.queued_at).total_seconds()
+                    job.message = f"still queued {waited:.0f} s after its message was sent; sent again"
+                else:
+                    job.message = (
+                        f"heartbeat stopped (last {beat}); sent again after attempt {job.attempts} of {limit}"
+                    )
+                job.status, job.queued_at = JobStatus.queued, now
                 outbox.append((job.kind, task_args(job, config)))
                 reaped.append(Reaped(job.id, True, job.message))
             else:

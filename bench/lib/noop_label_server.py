@@ -28,7 +28,7 @@ bearer = OAuth2PasswordBearer(tokenUrl="/api/v1/auth/token")
 ids = itertools.count(1)
 
 
-def caller(token: Annotated[str, Depends(bearer)]) -> int:
+async def caller(token: Annotated[str, Depends(bearer)]) -> int:  # as server/api/deps.py: no thread hop
     claims = decode_access_token(token, SECRET)
     if claims is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "not authenticated")

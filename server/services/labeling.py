@@ -169,7 +169,7 @@ def submit_label(
 class _Stored:
     label: Label
     pair: Row
-    """The pair's columns as :func:`labels_repo.count_one_more` returns them."""
+    """The pair's columns as :func:`labels_repo.count_one_more` returns them, by name."""
 
 
 def _store_if_leased(session: Session, labeler_id: int, body: LabelCreate, now: datetime) -> _Stored | None:
@@ -181,8 +181,7 @@ def _store_if_leased(session: Session, labeler_id: int, body: LabelCreate, now: 
     pair = labels_repo.count_one_more(session, body.pair_id)
     if pair is None:
         return None
-    _batch_id, _task, trajectory_a_id, trajectory_b_id, _gold, _repeat_of = pair
-    right = trajectory_b_id if left == trajectory_a_id else trajectory_a_id
+    right = pair.trajectory_b_id if left == pair.trajectory_a_id else pair.trajectory_a_id
     preferred = {Choice.not_sure: None, Choice.left: left, Choice.right: right}[body.choice]
     values = {
         "pair_id": body.pair_id,
@@ -229,21 +228,20 @@ def _same_submission(existing: Label, body: LabelCreate) -> Label:
 
 
 def _queue_repeat(session: Session, stored: _Stored, delay_seconds: int) -> None:
-    batch_id, task, trajectory_a_id, trajectory_b_id, gold_preferred_id, repeat_of_id = stored.pair
-    if repeat_of_id is not None:
+    original = stored.pair
+    if original.repeat_of_id is not None:
         return  # never a repeat of a repeat
     session.add(
         Pair(
-            batch_id=batch_id,
-            task=task,
-            trajectory_a_id=trajectory_a_id,
-            trajectory_b_id=trajectory_b_id,
+            batch_id=original.batch_id,
+            task=original.task,
+            trajectory_a_id=original.trajectory_a_id,
+            trajectory_b_id=original.trajectory_b_id,
             labels_wanted=1,
             labels_missing=1,
-            gold_preferred_id=gold_preferred_id,
+            gold_preferred_id=original.gold_preferred_id,
             repeat_of_id=stored.label.pair_id,
             repeat_for_id=stored.label.labeler_id,
             not_before=utcnow() + timedelta(seconds=delay_seconds),
         )
     )
-    session.flush()

@@ -95,7 +95,7 @@ def test_a_crowd_larger_than_the_connection_pool_queues_instead_of_failing(
     A request must hold a connection only while it runs. Before, it kept the one its
     authentication had opened while it queued for a thread, and one that had answered kept its
     own until a thread was free to close its session: a crowd larger than the thread pool ran
-    the connection pool dry, and requests failed with 500 after the pool timeout.
+    the connection pool dry (the old code fails here: the pool timeout's 500s broke connections).
     """
     live_server.stop()
     live_server.env |= {"DEXPREFS_DATABASE_POOL_SIZE": "1", "DEXPREFS_DATABASE_POOL_TIMEOUT": "3"}
