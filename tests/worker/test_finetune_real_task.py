@@ -1,4 +1,5 @@
-"""Fine-tuning with a smoothness RM makes a HandOver policy less jerky than the same PPO without it.
+"""Fine-tuning with a smoothness RM makes a HandOver policy less jerky: than the same PPO without
+it (eq. rm_obj1), and than the policy it started from (eq. rm_obj2, the RM-only objective).
 
 Issue 7, "Done when": a short fine-tune with an RM that rewards smoothness lowers joint jerk of
 the policy on a real task (seeded). End to end on the real sim, tiny budgets, everything seeded:
@@ -6,9 +7,10 @@ the policy on a real task (seeded). End to end on the real sim, tiny budgets, ev
 1. RM: trained on synthetic labels where lower joint jerk wins (`jerk_labels`), so what the RM
    calls "human-like" is known: smooth.
 2. Original: PPO on the task reward for `ORIGINAL_ITERATIONS`.
-3. From the original's last checkpoint, two fine-tunes with the same budget, seed and config:
-   variant `rm` (eq. rm_obj1, r_task + alpha * c * r_HF) and the control `task` (r_task only,
-   i.e. just more PPO). The control separates "the RM did it" from "more training did it".
+3. From the original's last checkpoint, three fine-tunes with the same budget, seed and config:
+   variant `rm` (eq. rm_obj1, r_task + alpha * c * r_HF), the control `task` (r_task only,
+   i.e. just more PPO), which separates "the RM did it" from "more training did it", and
+   `kl_ablation` (eq. rm_obj2, r_HF - beta * log(pi / pi_original), no task term).
 4. Joint jerk of the three policies: mean squared third difference of `info["joint_pos"]` (both
    hands, scaled to [-1, 1]) per step and joint, differences across an episode end left out, on
    rollouts from a seed no run trained on.
@@ -18,25 +20,34 @@ while fine-tuning, and at this budget it is the measure that moves consistently.
 (mean-action) rollouts of these tiny policies barely move (jerk ~1e-5, against ~2e-3 sampled)
 and their order between rm and task flipped on one seed of four, so they are printed, not asserted.
 
-Seen while writing this, seeds 0 / 1 / 2 / 3 of everything (RM, PPO, envs):
-    sampled jerk   original 2.11e-3 / 2.12e-3 / 2.16e-3 / 2.05e-3
-                   rm       2.27e-3 / 2.19e-3 / 2.26e-3 / 2.18e-3
-                   task     2.44e-3 / 2.33e-3 / 2.43e-3 / 2.29e-3    rm / task 0.93 / 0.94 / 0.93 / 0.95
-    deterministic  original 5.5e-6 / 1.6e-5 / 5.8e-6 / 5.7e-6
-                   rm       1.6e-5 / 9.8e-6 / 1.1e-5 / 1.6e-5
-                   task     5.4e-5 / 1.2e-4 / 2.5e-4 / 1.1e-5
-    shaped reward per step (rm fine-tune, mean of the first -> last 20 iterations)
-                   -0.06 -> 0.28 / 0.05 -> 0.40 / 0.13 -> 0.32 / -0.07 -> 0.14
+Measured on 15 Dec 2026, seeds 0 / 1 / 2 / 3 of everything (RM, PPO, envs):
+    sampled jerk   original     2.11e-3 / 2.12e-3 / 2.16e-3 / 2.05e-3
+                   rm           2.28e-3 / 2.24e-3 / 2.30e-3 / 2.13e-3
+                   task         2.37e-3 / 2.33e-3 / 2.46e-3 / 2.22e-3   rm / task 0.96 / 0.96 / 0.94 / 0.96
+                   kl_ablation  2.08e-3 / 2.10e-3 / 2.13e-3 / 2.04e-3   of the original 0.983 / 0.991 / 0.989 / 0.996
+    deterministic  original     5.5e-6 / 1.6e-5 / 5.8e-6 / 5.7e-6
+                   rm           8.5e-5 / 7.4e-6 / 5.0e-5 / 9.9e-6
+                   task         8.8e-5 / 3.0e-5 / 5.7e-5 / 7.2e-6
+                   kl_ablation  5.1e-6 / 1.1e-5 / 6.0e-6 / 5.7e-6
+When the test was first written (older PPO) rm / task was 0.93-0.95 and the shaped reward per
+step of the rm fine-tune rose from -0.07..0.13 (first 20 iterations) to 0.14..0.40 (last 20).
 With 16 envs instead of 64 (and 200 original iterations) rm / task was 0.93 / 0.95 / 1.02 over
 seeds 0-2: the smaller batch is too noisy for this claim, so the test uses 64.
 
-What this does NOT show: jerk below the original's. More PPO on the task reward makes the policy
-jerkier (task: +10 to +16 % over the original); the RM fine-tune holds about half of that back (rm:
-+3 to +8 %) but does not go below the original in 100 iterations. Sampled jerk is mostly the
-exploration noise (state-independent std 0.3), and Adam at the adaptive lr (~1e-4 per step, the
-KL budget goes to the mean network) moves log-std by ~1e-2 in 2000 steps. The RM score rises much
-faster than jerk falls: part of what the policy learns is what the synthetic RM likes besides
-smoothness.
+Below the original takes the RM-only objective. More PPO on the task reward makes the policy
+jerkier (task: +8 to +14 % over the original); the rm_obj1 fine-tune holds about half of that back
+(rm: +4 to +8 %) but does not go below the original in 100 iterations. Without the task term
+(kl_ablation, beta 1) the same budget ends below the original on every seed tried, by 0.4-1.7 %.
+Both rollouts draw the same noise (one generator seed), so the ratio compares the policies, not
+two noise draws. beta 1, not the module default 20: at 20 a change of r_HF over its whole range
+buys a log-ratio of 0.005, and the policy stays where it started (docs/results.md, "Without the
+task reward"). beta 0.1 was no better (0.979 / 0.989 / 0.982 / 1.005 of the original), nor 200
+iterations at beta 1 (seeds 1-3: 0.993 / 0.983 / 0.991).
+
+Why the gains are small: sampled jerk is mostly the exploration noise (state-independent std
+0.3), and Adam at the adaptive lr (~1e-4 per step, the KL budget goes to the mean network)
+moves log-std by ~1e-2 in 2000 steps. The RM score rises much faster than jerk falls: part of
+what the policy learns is what the synthetic RM likes besides smoothness.
 
 Why init_noise_std 0.3: a policy trained for the paper's budget has an exploration std far
 below PPO's initial 0.8, which 50 CPU iterations do not reach, so the original starts there. At
@@ -60,6 +71,7 @@ import torch
 import sim
 from worker.training.finetune import FinetuneRewardConfig, PPORewardHook, make_reward_wrapper
 from worker.training.ppo import Agent, PPOConfig, train_policy
+from worker.training.ppo.checkpoints import load_agent
 from worker.training.rm.synthetic import jerk_labels
 from worker.training.rm.trainer import RMTrainConfig, train_reward_model
 
@@ -70,7 +82,7 @@ pytestmark = [
 
 TASK = "HandOver"
 SEED = 0
-# ---- budgets (about 60 s on 2 shared CPU cores) ----
+# ---- budgets (about 80 s on 2 shared CPU cores) ----
 RM_PAIRS, RM_STEPS, RM_BATCH = 400, 150, 1024
 """RM: 400 synthetic labelled pairs (two hands), 150 Adam steps of 1024 window pairs."""
 NUM_ENVS = 64
@@ -79,6 +91,8 @@ ORIGINAL_ITERATIONS = 50
 FINETUNE_ITERATIONS = 100
 """100 x 64 x 8 = 51200 env steps per fine-tune, the same for `rm` and `task`."""
 ALPHA = 2.0
+BETA = 1.0
+"""KL weight of the RM-only fine-tune (eq. rm_obj2)."""
 EVAL_ENVS, EVAL_STEPS, EVAL_SEED = 8, 150, 1234
 """Jerk is measured on 8 envs x 150 control steps (2.5 s of sim time), a seed no run trained on."""
 
@@ -141,21 +155,22 @@ def test_rm_finetune_lowers_joint_jerk_on_handover(tmp_path: Path) -> None:
     start = original.checkpoints[-1]
 
     finetuned = {}
-    for variant in ("rm", "task"):
+    for variant in ("rm", "task", "kl_ablation"):
         wrapper = make_reward_wrapper(
-            FinetuneRewardConfig(variant=variant, alpha=ALPHA, adaptive_c=False),
+            FinetuneRewardConfig(variant=variant, alpha=ALPHA, adaptive_c=False, beta=BETA),
             rm,
             n_envs=NUM_ENVS,
             n_hands=2,
         )
+        reference = load_agent(start).numpy_log_prob if variant == "kl_ablation" else None
         finetuned[variant] = train_policy(
             _ppo_config(FINETUNE_ITERATIONS),
             tmp_path / variant,
-            reward_transform=PPORewardHook(wrapper),
+            reward_transform=PPORewardHook(wrapper, ref_log_prob_fn=reference),
             init_from=start,
         )
 
-    policies = {"original": original.agent, "rm": finetuned["rm"].agent, "task": finetuned["task"].agent}
+    policies = {"original": original.agent} | {variant: run.agent for variant, run in finetuned.items()}
     sampled = {k: rollout_jerk(a, deterministic=False) for k, a in policies.items()}
     mean_action = {k: rollout_jerk(a, deterministic=True) for k, a in policies.items()}
     print("joint jerk, sampled:", {k: f"{v:.3g}" for k, v in sampled.items()})
@@ -167,6 +182,9 @@ def test_rm_finetune_lowers_joint_jerk_on_handover(tmp_path: Path) -> None:
     r_hf = [m["r_hf"] for m in finetuned["rm"].metrics]
     assert all(np.isfinite(r_hf)) and np.mean(r_hf[-20:]) > np.mean(r_hf[:20])
     assert "r_hf" not in finetuned["task"].metrics[0]
-    assert np.mean(shaped[-20:]) > np.mean(shaped[:20]) + 0.05  # seen: +0.20 to +0.36
+    assert np.mean(shaped[-20:]) > np.mean(shaped[:20]) + 0.05  # seen when written: +0.20 to +0.36
     # Same budget, same seed, same start: the RM fine-tune is clearly less jerky than task-only PPO.
-    assert sampled["rm"] < 0.98 * sampled["task"]  # seen: 0.93-0.95 (seeds 0-3)
+    assert sampled["rm"] < 0.98 * sampled["task"]  # seen: 0.94-0.96 (seeds 0-3)
+    # Without the task term pulling the other way, the RM alone takes the policy below where it started.
+    assert np.mean([m["log_ratio"] for m in finetuned["kl_ablation"].metrics[-20:]]) > 0  # it moved
+    assert sampled["kl_ablation"] < sampled["original"]  # seen: 0.983-0.996 of it (seeds 0-3)
