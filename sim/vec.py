@@ -51,9 +51,11 @@ class VecEnv:
 
     ``step(actions [N, act_dim])`` returns ``obs [N, obs_dim] float32``, ``reward [N] float32``,
     ``done [N] bool`` and ``info`` with ``success``, ``truncated``, ``joint_pos [N, n_hands, 24]``,
-    ``hand_actions [N, n_hands, 20]``, ``qpos [N, nq]``, ``qvel [N, nv]``, ``unstable`` and
-    ``final_obs``, all describing the state reached before any reset; obs rows of done envs already
-    start the next episode (unless ``autoreset=False``).
+    ``hand_actions [N, n_hands, 20]``, ``qpos [N, nq]``, ``qvel [N, nv]``, ``hand_torques`` and
+    ``hand_qvel [N, n_hands * 24]`` (actuator force and velocity at each hand joint, for the
+    reward-engineering baseline), ``unstable`` and ``final_obs``, all describing the state reached
+    before any reset; obs rows of done envs already start the next episode (unless
+    ``autoreset=False``).
     """
 
     def __init__(
@@ -147,6 +149,8 @@ class VecEnv:
             "hand_actions": task.hand_actions(a).astype(np.float32),
             "qpos": st.qpos.copy(),
             "qvel": st.qvel.copy(),
+            "hand_torques": task.hand_torques(st),
+            "hand_qvel": task.hand_qvel(st),
             "unstable": unstable,
             "final_obs": obs.copy(),
         }

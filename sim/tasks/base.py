@@ -234,6 +234,8 @@ class Task:
             self.s_mount_quat.append(sens(f"{p}mount_quat"))
             self.s_palm.append(sens(f"{p}palm_pos"))
         self.s_palm_all = np.stack(self.s_palm)  # [n_hands, 3]
+        self._jfrc_cols = np.concatenate(self.s_jfrc)
+        self._hand_dof_cols = self.hand_dadr.ravel()
         self.obj_qadr = np.array([model.jnt_qposadr[jid(f"object{k}:joint")] for k in range(self.n_objects)])
         self.obj_vadr = np.array([model.jnt_dofadr[jid(f"object{k}:joint")] for k in range(self.n_objects)])
         self.goal_qadr = np.array([model.jnt_qposadr[jid(f"goal{k}:joint")] for k in range(self.n_objects)])
@@ -464,6 +466,16 @@ class Task:
             obs[:, cols] = R.wxyz_to_xyzw(R.quat_mul(src[:, quat], R.quat_conj(src[:, goal])))
         np.clip(obs, -OBS_CLIP, OBS_CLIP, out=obs)
         return obs.astype(np.float32)
+
+    def hand_torques(self, st: BatchState) -> F64:
+        """Actuator force at each hand joint (the ``jfrc`` sensors, MuJoCo's ``qfrc_actuator`` at
+        the joint's dof), ``[N, n_hands * 24]`` in N·m, hands in order, joints as `HAND_JOINTS`."""
+        return st.sensordata[:, self._jfrc_cols]
+
+    def hand_qvel(self, st: BatchState) -> F64:
+        """Hand joint velocities in rad/s, ``[N, n_hands * 24]``, the same columns as `hand_torques`,
+        so that ``(hand_torques * hand_qvel).sum(-1)`` is the actuators' mechanical power."""
+        return st.qvel[:, self._hand_dof_cols]
 
     def obs_joint_pos(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         """The scaled joint positions inside observations, ``[N, n_hands, 24]`` (equal to `joint_pos`)."""

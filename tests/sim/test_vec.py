@@ -54,6 +54,13 @@ def test_step_is_two_mj_steps() -> None:
     np.testing.assert_array_equal(env.state.sensordata[0], d.sensordata)
     # The info arrays are those of the state reached.
     np.testing.assert_allclose(env.task.joint_pos(info["qpos"]).astype(np.float32), info["joint_pos"])
+    # The reward-engineering inputs: actuator force at each hand joint over the last substep (the
+    # same evaluation as the sensors), and the joint velocities reached, for both hands.
+    dofs = env.task.hand_dadr.ravel()
+    assert info["hand_torques"].shape == info["hand_qvel"].shape == (1, 2 * 24)
+    np.testing.assert_array_equal(info["hand_torques"][0], d.qfrc_actuator[dofs])
+    np.testing.assert_array_equal(info["hand_qvel"][0], d.qvel[dofs])
+    assert np.abs(info["hand_torques"]).max() > 1e-3  # the position actuators are pulling
     env.close()
 
 

@@ -1,5 +1,6 @@
 """Fine-tuning with a smoothness RM makes a HandOver policy less jerky: than the same PPO without
-it (eq. rm_obj1), and than the policy it started from (eq. rm_obj2, the RM-only objective).
+it (eq. rm_obj1), and than the policy it started from (eq. rm_obj2, the RM-only objective); the
+reward-engineering baseline, on the same start, spends less actuator effort than task-only PPO.
 
 Issue 7, "Done when": a short fine-tune with an RM that rewards smoothness lowers joint jerk of
 the policy on a real task (seeded). End to end on the real sim, tiny budgets, everything seeded:
@@ -10,7 +11,9 @@ the policy on a real task (seeded). End to end on the real sim, tiny budgets, ev
 3. From the original's last checkpoint, three fine-tunes with the same budget, seed and config:
    variant `rm` (eq. rm_obj1, r_task + alpha * c * r_HF), the control `task` (r_task only,
    i.e. just more PPO), which separates "the RM did it" from "more training did it", and
-   `kl_ablation` (eq. rm_obj2, r_HF - beta * log(pi / pi_original), no task term).
+   `kl_ablation` (eq. rm_obj2, r_HF - beta * log(pi / pi_original), no task term); and the
+   baseline `reward_engineering` (r_task - c * (0.01 ||tau||^2 + 0.02 tau . qdot), the torques
+   from the actuators via `info["hand_torques"]`, the paper's coefficients).
 4. Joint jerk of the three policies: mean squared third difference of `info["joint_pos"]` (both
    hands, scaled to [-1, 1]) per step and joint, differences across an episode end left out, on
    rollouts from a seed no run trained on.
@@ -43,6 +46,10 @@ two noise draws. beta 1, not the module default 20: at 20 a change of r_HF over 
 buys a log-ratio of 0.005, and the policy stays where it started (docs/results.md, "Without the
 task reward"). beta 0.1 was no better (0.979 / 0.989 / 0.982 / 1.005 of the original), nor 200
 iterations at beta 1 (seeds 1-3: 0.993 / 0.983 / 0.991).
+
+Actuator effort (0.01 ||tau||^2 + 0.02 tau . qdot per step, sampled rollouts), seeds 0 / 1:
+original 0.337 / 0.346, task 0.447 / 0.402, reward_engineering 0.361 / 0.357 (0.81 / 0.89 of
+task), with the same task reward per step as task (0.051 / 0.048 against 0.052 / 0.047).
 
 Why the gains are small: sampled jerk is mostly the exploration noise (state-independent std
 0.3), and Adam at the adaptive lr (~1e-4 per step, the KL budget goes to the mean network)
@@ -82,7 +89,7 @@ pytestmark = [
 
 TASK = "HandOver"
 SEED = 0
-# ---- budgets (about 80 s on 2 shared CPU cores) ----
+# ---- budgets (about 120 s on 2 shared CPU cores) ----
 RM_PAIRS, RM_STEPS, RM_BATCH = 400, 150, 1024
 """RM: 400 synthetic labelled pairs (two hands), 150 Adam steps of 1024 window pairs."""
 NUM_ENVS = 64
@@ -119,18 +126,25 @@ def _ppo_config(total_iterations: int) -> PPOConfig:
     )
 
 
-def rollout_jerk(agent: Agent, deterministic: bool) -> float:
-    """Mean squared third difference of `info["joint_pos"]` (both hands, scaled to [-1, 1]) over
-    `EVAL_ENVS` x `EVAL_STEPS` rollouts; differences that span an episode end are left out."""
+def rollout_measures(agent: Agent, deterministic: bool) -> tuple[float, float]:
+    """Joint jerk and actuator effort of `EVAL_ENVS` x `EVAL_STEPS` rollouts.
+
+    Jerk: mean squared third difference of `info["joint_pos"]` (both hands, scaled to [-1, 1]);
+    differences that span an episode end are left out. Effort: the reward-engineering penalty
+    without its scale, `c5 * ||tau||^2 + c6 * tau . qdot` over the hand joints, per step.
+    """
     env = sim.make(TASK, num_envs=EVAL_ENVS, seed=EVAL_SEED)
     gen = torch.Generator().manual_seed(EVAL_SEED)
+    cfg = FinetuneRewardConfig(variant="reward_engineering")
     try:
         obs = env.reset()
-        joint_pos, done = [], []
+        joint_pos, done, effort = [], [], []
         for _ in range(EVAL_STEPS):
             obs, _reward, d, info = env.step(agent.act(obs, deterministic=deterministic, generator=gen))
             joint_pos.append(np.array(info["joint_pos"], dtype=np.float64))
             done.append(np.asarray(d, dtype=bool))
+            tau, qdot = info["hand_torques"], info["hand_qvel"]
+            effort.append(cfg.c5 * (tau * tau).sum(-1) + cfg.c6 * (tau * qdot).sum(-1))
     finally:
         env.close()
     jp, dn = np.stack(joint_pos), np.stack(done)  # [T, N, hands, 24], [T, N]
@@ -139,7 +153,7 @@ def rollout_jerk(agent: Agent, deterministic: bool) -> float:
     crosses = dn[:n] | dn[1 : n + 1] | dn[2 : n + 2]  # an episode ended at t, t+1 or t+2
     per_row = (jerk**2).mean(axis=(2, 3))
     assert (~crosses).sum() > 0.9 * crosses.size
-    return float(per_row[~crosses].mean())
+    return float(per_row[~crosses].mean()), float(np.mean(effort))
 
 
 def test_rm_finetune_lowers_joint_jerk_on_handover(tmp_path: Path) -> None:
@@ -155,7 +169,7 @@ def test_rm_finetune_lowers_joint_jerk_on_handover(tmp_path: Path) -> None:
     start = original.checkpoints[-1]
 
     finetuned = {}
-    for variant in ("rm", "task", "kl_ablation"):
+    for variant in ("rm", "task", "kl_ablation", "reward_engineering"):
         wrapper = make_reward_wrapper(
             FinetuneRewardConfig(variant=variant, alpha=ALPHA, adaptive_c=False, beta=BETA),
             rm,
@@ -171,9 +185,12 @@ def test_rm_finetune_lowers_joint_jerk_on_handover(tmp_path: Path) -> None:
         )
 
     policies = {"original": original.agent} | {variant: run.agent for variant, run in finetuned.items()}
-    sampled = {k: rollout_jerk(a, deterministic=False) for k, a in policies.items()}
-    mean_action = {k: rollout_jerk(a, deterministic=True) for k, a in policies.items()}
+    measured = {k: rollout_measures(a, deterministic=False) for k, a in policies.items()}
+    sampled = {k: jerk for k, (jerk, _) in measured.items()}
+    effort = {k: e for k, (_, e) in measured.items()}
+    mean_action = {k: rollout_measures(a, deterministic=True)[0] for k, a in policies.items()}
     print("joint jerk, sampled:", {k: f"{v:.3g}" for k, v in sampled.items()})
+    print("actuator effort, sampled:", {k: f"{v:.3g}" for k, v in effort.items()})
     print("joint jerk, deterministic:", {k: f"{v:.3g}" for k, v in mean_action.items()})
 
     # The RM term reached the policy: the mean shaped reward per step rose over the fine-tune.
@@ -188,3 +205,7 @@ def test_rm_finetune_lowers_joint_jerk_on_handover(tmp_path: Path) -> None:
     # Without the task term pulling the other way, the RM alone takes the policy below where it started.
     assert np.mean([m["log_ratio"] for m in finetuned["kl_ablation"].metrics[-20:]]) > 0  # it moved
     assert sampled["kl_ablation"] < sampled["original"]  # seen: 0.983-0.996 of it (seeds 0-3)
+
+    # The reward-engineering baseline penalises effort, with torques from the actuators, and gets less of it.
+    assert finetuned["reward_engineering"].metrics[-1]["penalty"] > 0
+    assert effort["reward_engineering"] < 0.95 * effort["task"]  # seen: 0.81 / 0.89 (seeds 0 / 1)
