@@ -259,9 +259,14 @@ def heldout_accuracy(
     criterion_scores: dict[int, float],
     rm_scores: dict[int, float],
     trained_pairs: set[frozenset[int]],
+    same_policy: bool | None = None,
 ) -> tuple[float | None, int]:
     """Fraction of held-out same-task pairs (not in ``trained_pairs``, criterion not tied) where the
-    RM's mean score orders the two trajectories as the criterion does; and the number of pairs."""
+    RM's mean score orders the two trajectories as the criterion does; and the number of pairs.
+
+    ``same_policy`` True keeps only pairs of one policy's rollouts (never served as train pairs:
+    SPEC 2.3 pairs different policies), False only pairs of two policies, None both.
+    """
     by_task: dict[str, list[int]] = defaultdict(list)
     for tid, row in trajectories.items():
         by_task[row["task"]].append(tid)
@@ -271,6 +276,10 @@ def heldout_accuracy(
         for i, a in enumerate(ids):
             for b in ids[i + 1 :]:
                 if frozenset((a, b)) in trained_pairs:
+                    continue
+                if same_policy is not None and same_policy != (
+                    trajectories[a]["policy_id"] == trajectories[b]["policy_id"]
+                ):
                     continue
                 truth = np.sign(criterion_scores[a] - criterion_scores[b])
                 if truth == 0:
@@ -314,6 +323,30 @@ def criterion_by_set(batch: ExportedBatch, scores: dict[int, float]) -> list[dic
         }
         for (task, kind, it), v in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] or 0))
     ]
+
+
+def criterion_by_policy(batch: ExportedBatch, scores: dict[int, float]) -> list[dict[str, Any]]:
+    """A teacher's score per policy (mean, standard error, trajectories) with its parent, so that
+    each fine-tuned policy can be read against the policy it started from."""
+    groups: dict[int, list[float]] = defaultdict(list)
+    for tid, row in batch.trajectories.items():
+        groups[row["policy_id"]].append(scores[tid])
+    rows = []
+    for policy_id, values in sorted(groups.items()):
+        policy = batch.policies.get(policy_id, {})
+        rows.append(
+            {
+                "policy_id": policy_id,
+                "parent_id": policy.get("parent_id"),
+                "task": policy.get("task"),
+                "kind": policy.get("kind", "?"),
+                "iteration_id": policy.get("iteration_id"),
+                "mean": float(np.mean(values)),
+                "sem": float(np.std(values) / np.sqrt(len(values))),
+                "trajectories": len(values),
+            }
+        )
+    return rows
 
 
 # --------------------------------------------------------------------------- the run
@@ -424,15 +457,19 @@ class Simulation:
         for spec in self.teachers:
             teacher = spec.teacher
             noiseless = {tid: teacher.score(a) for tid, a in everything.arrays.items()}
-            accuracy, n_pairs = heldout_accuracy(
-                everything.trajectories, noiseless, rm_scores, self.trained_pairs
-            )
+            args = (everything.trajectories, noiseless, rm_scores, self.trained_pairs)
+            accuracy, n_pairs = heldout_accuracy(*args)
+            within, n_within = heldout_accuracy(*args, same_policy=True)
+            across, n_across = heldout_accuracy(*args, same_policy=False)
             per_teacher[spec.name] = {
                 "criterion": teacher.criterion,
                 "noise": "+".join(teacher.noise_models),
                 "rm_heldout_accuracy": accuracy,
                 "rm_heldout_pairs": n_pairs,
+                "rm_heldout_within_policy": {"accuracy": within, "pairs": n_within},
+                "rm_heldout_across_policies": {"accuracy": across, "pairs": n_across},
                 "criterion_by_set": criterion_by_set(everything, noiseless),
+                "criterion_by_policy": criterion_by_policy(everything, noiseless),
                 "preference": preference_of(eval_batch.labels, everything, spec.name) if eval_batch else None,
                 "labels_posted": self.stats[spec.name].posted if spec.name in self.stats else None,
             }
@@ -528,7 +565,11 @@ def _pct(x: float | None) -> str:
 def summary_line(record: dict[str, Any]) -> str:
     parts = [f"iteration {record['k']} done in {record['wall_clock']['to_evaluated_s']:.0f} s"]
     for name, t in record["teachers"].items():
-        parts.append(f"{name}: RM held-out {_pct(t['rm_heldout_accuracy'])} on {t['rm_heldout_pairs']} pairs")
+        within = t.get("rm_heldout_within_policy") or {}
+        parts.append(
+            f"{name}: RM held-out {_pct(t['rm_heldout_accuracy'])} on {t['rm_heldout_pairs']} pairs"
+            f" ({_pct(within.get('accuracy'))} of {within.get('pairs', 0)} within one policy)"
+        )
         if t["preference"]:
             p = t["preference"]
             parts.append(
@@ -596,6 +637,23 @@ def summary_markdown(summary: dict[str, Any]) -> str:
                 lines.append(
                     f"| {r['k']} | {name} | {t['criterion']} | {row['task']} | {row['kind']} (it. {row['iteration_id']}) | "
                     f"{row['mean']:.4g} ± {row['std']:.2g} | {row['trajectories']} |"
+                )
+    lines += ["", "## Fine-tuned policies against the policy each started from", ""]
+    lines += [
+        "| iteration | teacher | task | policy | parent | parent's criterion | criterion (± s.e.) | change |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary["iterations"]:
+        for name, t in r["teachers"].items():
+            by_id = {row["policy_id"]: row for row in t.get("criterion_by_policy", [])}
+            for row in by_id.values():
+                parent = by_id.get(row["parent_id"])
+                if parent is None:
+                    continue
+                lines.append(
+                    f"| {r['k']} | {name} | {row['task']} | {row['policy_id']} ({row['kind']}) | {parent['policy_id']} | "
+                    f"{parent['mean']:.4g} ± {parent['sem']:.2g} | {row['mean']:.4g} ± {row['sem']:.2g} | "
+                    f"{row['mean'] - parent['mean']:+.3g} |"
                 )
     lines += [
         "",

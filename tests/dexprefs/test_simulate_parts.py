@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -11,6 +12,7 @@ from dexprefs.simulate import (
     ExportedBatch,
     SimulationConfig,
     SimulationError,
+    criterion_by_policy,
     criterion_by_set,
     heldout_accuracy,
     preference_of,
@@ -36,6 +38,20 @@ def test_heldout_accuracy_skips_trained_pairs_ties_and_other_tasks() -> None:
     accuracy, pairs = heldout_accuracy(_trajectories(), criterion, rm, set())
     assert pairs == 3 and accuracy == pytest.approx(2 / 3)
     assert heldout_accuracy({}, {}, {}, set()) == (None, 0)
+
+
+def test_heldout_accuracy_splits_pairs_within_one_policy_from_pairs_across_policies() -> None:
+    criterion = {1: 0.0, 2: 1.0, 3: 2.0, 4: 5.0, 5: 5.0}
+    rm = {1: 0.1, 2: 0.3, 3: 0.2, 4: 0.0, 5: 9.0}
+    # Task A: (1,2) is within policy 10 and agrees; (1,3) agrees and (2,3) disagrees, across policies.
+    assert heldout_accuracy(_trajectories(), criterion, rm, set(), same_policy=True) == (1.0, 1)
+    accuracy, pairs = heldout_accuracy(_trajectories(), criterion, rm, set(), same_policy=False)
+    assert pairs == 2 and accuracy == pytest.approx(0.5)
+    # The trained pair is left out of the split too.
+    assert heldout_accuracy(_trajectories(), criterion, rm, {frozenset((1, 2))}, same_policy=True) == (
+        None,
+        0,
+    )
 
 
 def _batch() -> ExportedBatch:
@@ -75,6 +91,18 @@ def test_criterion_by_set_groups_by_task_kind_and_iteration() -> None:
         "task": "A", "kind": "rm_finetuned", "iteration_id": 2, "mean": 2.0, "std": 1.0, "trajectories": 2,
     }  # fmt: skip
     assert by_key[("A", "original")]["mean"] == -1.0 and by_key[("B", "original")]["trajectories"] == 1
+
+
+def test_criterion_by_policy_gives_each_policy_with_its_parent() -> None:
+    batch = _batch()
+    batch.policies[10] |= {"parent_id": 11, "task": "A"}
+    batch.policies[11] |= {"parent_id": None, "task": "A"}
+    rows = {r["policy_id"]: r for r in criterion_by_policy(batch, {1: 1.0, 2: 3.0, 3: -1.0, 4: 0.5, 5: 0.25})}
+    assert set(rows) == {10, 11, 12, 13}
+    assert rows[10]["parent_id"] == 11 and rows[10]["kind"] == "rm_finetuned" and rows[10]["task"] == "A"
+    assert rows[10]["mean"] == 2.0 and rows[10]["trajectories"] == 2
+    assert rows[10]["sem"] == pytest.approx(1.0 / np.sqrt(2))  # std 1 over 2 trajectories
+    assert rows[11]["mean"] == -1.0 and rows[11]["sem"] == 0.0 and rows[11]["parent_id"] is None
 
 
 def test_config_errors_are_one_readable_line(tmp_path) -> None:

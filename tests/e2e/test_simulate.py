@@ -92,7 +92,7 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         assert record["teachers"]["oracle"]["rm_heldout_pairs"] >= 20
     assert first["reward_model"]["id"] != second["reward_model"]["id"]
     # Each RM learned the teacher's criterion on pairs it never saw labelled, within-policy pairs
-    # included (seen: RM 1 89.7-90.8 % of 195, RM 2 84.2-87.5 % of 1290; with 120 pairs RM 2 was 77.6-81.9 %);
+    # included (seen: RM 1 89.7-91.3 % of 195, RM 2 84.0-87.5 % of 1290; with 120 pairs RM 2 was 77.6-81.9 %);
     # the second is also judged on the fine-tuned trajectories and their pairs with the originals.
     for record in (first, second):
         assert record["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.8, record["teachers"]["oracle"]
@@ -110,10 +110,15 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
             == 3 * TINY["rollouts_per_checkpoint"]
         )
     # The RM moved the policies toward what the teacher prefers, measured by the hidden criterion
-    # on the exported arrays (seen: -0.0055 -> -0.0047 and -0.0050; 5 of the 6 policies improved,
-    # the sixth moved by less than 0.00005; with 120 pairs -0.0051 twice).
+    # on the exported arrays (seen: -0.0055 -> -0.0047, -0.0050, -0.0050; 7 of the 9 policies
+    # improved, the other two moved by -0.0001 or less; with 120 pairs -0.0051 twice).
     for task in TINY["tasks"]:
         assert by_set[(task, "rm_finetuned")]["mean"] > by_set[(task, "original")]["mean"], by_set
+    # Each fine-tuned policy is reported against the original it started from.
+    per_policy = {r["policy_id"]: r for r in second["teachers"]["oracle"]["criterion_by_policy"]}
+    children = [r for r in per_policy.values() if r["kind"] == "rm_finetuned"]
+    assert len(children) == TINY["seeds_per_task"] * len(TINY["tasks"])
+    assert all(per_policy[c["parent_id"]]["kind"] == "original" for c in children)
     # The compare-with-parent pairs gave the originals comparisons against the fine-tuned set.
     assert any(r["kind"] == "original" and r["comparisons"] > 0 for r in _report(out, 2)["consistency_sets"])
 
@@ -121,3 +126,4 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         assert (out / name).stat().st_size > 0, name
     assert (out / "iteration-2" / "report.json").exists()
     assert "Policy+RM" in (out / "summary.md").read_text()
+    assert "against the policy each started from" in (out / "summary.md").read_text()
