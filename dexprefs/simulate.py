@@ -565,10 +565,10 @@ def _pct(x: float | None) -> str:
 def summary_line(record: dict[str, Any]) -> str:
     parts = [f"iteration {record['k']} done in {record['wall_clock']['to_evaluated_s']:.0f} s"]
     for name, t in record["teachers"].items():
-        within = t.get("rm_heldout_within_policy") or {}
+        within = t["rm_heldout_within_policy"]
         parts.append(
             f"{name}: RM held-out {_pct(t['rm_heldout_accuracy'])} on {t['rm_heldout_pairs']} pairs"
-            f" ({_pct(within.get('accuracy'))} of {within.get('pairs', 0)} within one policy)"
+            f" ({_pct(within['accuracy'])} of {within['pairs']} within one policy)"
         )
         if t["preference"]:
             p = t["preference"]
@@ -645,7 +645,7 @@ def summary_markdown(summary: dict[str, Any]) -> str:
     ]
     for r in summary["iterations"]:
         for name, t in r["teachers"].items():
-            by_id = {row["policy_id"]: row for row in t.get("criterion_by_policy", [])}
+            by_id = {row["policy_id"]: row for row in t["criterion_by_policy"]}
             for row in by_id.values():
                 parent = by_id.get(row["parent_id"])
                 if parent is None:

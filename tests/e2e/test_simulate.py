@@ -126,4 +126,7 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         assert (out / name).stat().st_size > 0, name
     assert (out / "iteration-2" / "report.json").exists()
     assert "Policy+RM" in (out / "summary.md").read_text()
-    assert "against the policy each started from" in (out / "summary.md").read_text()
+    # ... and summary.md lists each of them beside its parent.
+    table = (out / "summary.md").read_text().split("against the policy each started from")[1]
+    for child in children:
+        assert f"| {child['policy_id']} (rm_finetuned) | {child['parent_id']} |" in table, table

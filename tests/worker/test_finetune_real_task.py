@@ -8,13 +8,13 @@ the policy on a real task (seeded). End to end on the real sim, tiny budgets, ev
 1. RM: trained on synthetic labels where lower joint jerk wins (`jerk_labels`), so what the RM
    calls "human-like" is known: smooth.
 2. Original: PPO on the task reward for `ORIGINAL_ITERATIONS`.
-3. From the original's last checkpoint, three fine-tunes with the same budget, seed and config:
+3. From the original's last checkpoint, four fine-tunes with the same budget, seed and config:
    variant `rm` (eq. rm_obj1, r_task + alpha * c * r_HF), the control `task` (r_task only,
-   i.e. just more PPO), which separates "the RM did it" from "more training did it", and
-   `kl_ablation` (eq. rm_obj2, r_HF - beta * log(pi / pi_original), no task term); and the
+   i.e. just more PPO), which separates "the RM did it" from "more training did it",
+   `kl_ablation` (eq. rm_obj2, r_HF - beta * log(pi / pi_original), no task term), and the
    baseline `reward_engineering` (r_task - c * (0.01 ||tau||^2 + 0.02 tau . qdot), the torques
    from the actuators via `info["hand_torques"]`, the paper's coefficients).
-4. Joint jerk of the three policies: mean squared third difference of `info["joint_pos"]` (both
+4. Joint jerk (and actuator effort) of the original and the four fine-tuned policies: mean squared third difference of `info["joint_pos"]` (both
    hands, scaled to [-1, 1]) per step and joint, differences across an episode end left out, on
    rollouts from a seed no run trained on.
 
@@ -76,7 +76,7 @@ import pytest
 import torch
 
 import sim
-from worker.training.finetune import FinetuneRewardConfig, PPORewardHook, make_reward_wrapper
+from worker.training.finetune import FinetuneRewardConfig, PPORewardHook, actuator_effort, make_reward_wrapper
 from worker.training.ppo import Agent, PPOConfig, train_policy
 from worker.training.ppo.checkpoints import load_agent
 from worker.training.rm.synthetic import jerk_labels
@@ -96,7 +96,7 @@ NUM_ENVS = 64
 ORIGINAL_ITERATIONS = 50
 """50 x 64 envs x 8 steps = 25600 env steps on the task reward."""
 FINETUNE_ITERATIONS = 100
-"""100 x 64 x 8 = 51200 env steps per fine-tune, the same for `rm` and `task`."""
+"""100 x 64 x 8 = 51200 env steps per fine-tune, the same for every variant."""
 ALPHA = 2.0
 BETA = 1.0
 """KL weight of the RM-only fine-tune (eq. rm_obj2)."""
@@ -143,8 +143,7 @@ def rollout_measures(agent: Agent, deterministic: bool) -> tuple[float, float]:
             obs, _reward, d, info = env.step(agent.act(obs, deterministic=deterministic, generator=gen))
             joint_pos.append(np.array(info["joint_pos"], dtype=np.float64))
             done.append(np.asarray(d, dtype=bool))
-            tau, qdot = info["hand_torques"], info["hand_qvel"]
-            effort.append(cfg.c5 * (tau * tau).sum(-1) + cfg.c6 * (tau * qdot).sum(-1))
+            effort.append(actuator_effort(info["hand_torques"], info["hand_qvel"], cfg.c5, cfg.c6))
     finally:
         env.close()
     jp, dn = np.stack(joint_pos), np.stack(done)  # [T, N, hands, 24], [T, N]

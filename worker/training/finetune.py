@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 import torch
@@ -35,6 +35,16 @@ from torch import Tensor, nn
 from worker.training.rm.model import StepRewardBuffer
 
 RewardVariant = Literal["task", "rm", "kl_ablation", "reward_engineering"]
+ArrayT = TypeVar("ArrayT", Tensor, np.ndarray)
+
+
+def actuator_effort(tau: ArrayT, qdot: ArrayT, c5: float, c6: float) -> ArrayT:
+    """The reward-engineering penalty before its scale: ``c5 * ||tau||^2 + c6 * tau . qdot``.
+
+    tau, qdot ``[..., n_dof]`` (hand-joint actuator forces and joint velocities) -> ``[...]``;
+    numpy or torch alike, so evaluations measure exactly what the baseline penalises.
+    """
+    return c5 * (tau * tau).sum(-1) + c6 * (tau * qdot).sum(-1)
 
 
 @dataclass
@@ -229,7 +239,7 @@ class RewardEngineering(RewardWrapper):
         assert tau.ndim == 2 and tau.shape == qdot.shape, (tau.shape, qdot.shape)
         assert tau.shape[0] == inputs.r_task.shape[0], (tau.shape, inputs.r_task.shape)
         cfg = self.config
-        penalty = self.scale * (cfg.c5 * (tau * tau).sum(-1) + cfg.c6 * (tau * qdot).sum(-1))
+        penalty = self.scale * actuator_effort(tau, qdot, cfg.c5, cfg.c6)
         self._last.update({"penalty": float(penalty.mean()), "scale": self.scale})
         return inputs.r_task - penalty
 
