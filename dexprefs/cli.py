@@ -18,6 +18,7 @@ from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, Trans
 from dexprefs.iterations_cli import app as iteration_app
 from dexprefs.report_cli import app as report_app
 from dexprefs.teach_cli import teach
+from dexprefs.train_cli import train
 
 app = typer.Typer(
     help="DexPrefs: human preferences for human-like dexterous robot hands.", no_args_is_help=True
@@ -26,6 +27,7 @@ user_app = typer.Typer(help="Accounts.", no_args_is_help=True)
 app.add_typer(user_app, name="user")
 app.add_typer(iteration_app, name="iteration")
 app.command("teach")(teach)
+app.command("train")(train)
 app.add_typer(report_app, name="report")
 console = Console(stderr=True)
 

@@ -140,6 +140,19 @@ def _settled(step: _Step, jobs: list[Job]) -> bool:
     return done
 
 
+BUDGET_KEYS = ("env_steps", "total_iterations")
+
+
+def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> dict[str, Any]:
+    """The iteration's ``ppo`` under its ``finetune_ppo``; a budget given in ``finetune_ppo`` (in env
+    steps or iterations) replaces the originals' budget instead of sitting beside it."""
+    base = dict(ppo)
+    if any(key in finetune_ppo for key in BUDGET_KEYS):
+        for key in BUDGET_KEYS:
+            base.pop(key, None)
+    return {**base, **finetune_ppo}
+
+
 def _create_policies(step: _Step) -> None:
     """Iteration 1: tasks x seeds from scratch. Later: one rm_finetuned child per parent policy,
     starting from the parent's last checkpoint, rewarded by the parent iteration's RM."""
@@ -184,8 +197,7 @@ def _create_policies(step: _Step) -> None:
                 name=f"{parent.task}-it{iteration.index}-s{parent.seed}-rm",
                 parent_id=parent.id,
                 config={
-                    **ppo,
-                    **config.get("finetune_ppo", {}),
+                    **finetune_ppo_config(ppo, config.get("finetune_ppo", {})),
                     "reward_model_id": reward_model.id,
                     "finetune": dict(config.get("finetune", {})),
                 },

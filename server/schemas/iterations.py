@@ -23,6 +23,14 @@ PPO_FIELDS = frozenset(
 )  # fmt: skip
 """PPOConfig fields an iteration may override (``task`` and ``seed`` are set per policy)."""
 
+PPO_BUDGET_KEYS = frozenset({"preset", "env_steps"})
+"""Keys of a ``ppo`` / ``finetune_ppo`` config that are not PPOConfig fields: the named preset the
+fields start from (``worker.training.ppo.config.PRESETS``) and a budget in env steps, which the
+worker turns into ``total_iterations``."""
+
+PPO_PRESETS = ("paper", "cpu")
+"""The preset names; ``tests/server/test_iterations.py`` checks them against the worker's."""
+
 RM_FIELDS = frozenset(
     {
         "window", "lr", "batch_size", "lr_step_size", "lr_gamma", "max_steps", "not_sure",
@@ -37,7 +45,12 @@ FINETUNE_FIELDS = frozenset(
 )
 """FinetuneRewardConfig fields."""
 
-ALLOWED = {"ppo": PPO_FIELDS, "finetune_ppo": PPO_FIELDS, "finetune": FINETUNE_FIELDS, "rm": RM_FIELDS}
+ALLOWED = {
+    "ppo": PPO_FIELDS | PPO_BUDGET_KEYS,
+    "finetune_ppo": PPO_FIELDS | PPO_BUDGET_KEYS,
+    "finetune": FINETUNE_FIELDS,
+    "rm": RM_FIELDS,
+}
 
 PHASES = ("training_policies", "collecting", "rendering", "labeling", "training_rm", "done")
 Phase = Literal["training_policies", "collecting", "rendering", "labeling", "training_rm", "done"]
@@ -98,6 +111,20 @@ class IterationCreate(BaseModel):
     @classmethod
     def _known_fields(cls, values: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
         return _check_keys(info.field_name or "", values, ALLOWED[info.field_name or ""])
+
+    @field_validator("ppo", "finetune_ppo")
+    @classmethod
+    def _ppo_budget(cls, values: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        name = info.field_name
+        if "preset" in values and values["preset"] not in PPO_PRESETS:
+            raise ValueError(f"{name}.preset: one of {', '.join(PPO_PRESETS)}, got {values['preset']!r}")
+        if "env_steps" in values:
+            steps = values["env_steps"]
+            if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= 10**10:
+                raise ValueError(f"{name}.env_steps: an integer from 1 to 1e10, got {steps!r}")
+            if "total_iterations" in values:
+                raise ValueError(f"{name}: give env_steps or total_iterations, not both")
+        return values
 
     @model_validator(mode="after")
     def _one_parent(self) -> IterationCreate:

@@ -6,7 +6,7 @@ import dataclasses
 import uuid
 
 from server.db.models import Iteration
-from server.schemas.iterations import FINETUNE_FIELDS, PPO_FIELDS, RM_FIELDS
+from server.schemas.iterations import FINETUNE_FIELDS, PPO_FIELDS, PPO_PRESETS, RM_FIELDS
 
 BODY = {"tasks": ["HandOver"], "seeds_per_task": 2, "ppo": {"total_iterations": 4}, "pairs_per_batch": 3}
 
@@ -24,6 +24,12 @@ def test_config_field_names_match_the_worker_dataclasses():
     assert names(FinetuneRewardConfig) == FINETUNE_FIELDS
 
 
+def test_preset_names_match_the_worker():
+    from worker.training.ppo.config import PRESETS
+
+    assert set(PPO_PRESETS) == set(PRESETS)
+
+
 def test_bad_bodies_get_422_with_the_reason(client, admin):
     cases = {
         "unknown field(s) num_env": BODY | {"ppo": {"num_env": 8}},
@@ -31,6 +37,11 @@ def test_bad_bodies_get_422_with_the_reason(client, admin):
         "each task at most once": BODY | {"tasks": ["HandOver", "HandOver"]},
         "Extra inputs are not permitted": BODY | {"rollouts": 3},
         "rm: unknown field(s) steps": BODY | {"rm": {"steps": 3}},
+        "ppo.preset: one of paper, cpu, got 'gpu'": BODY | {"ppo": {"preset": "gpu"}},
+        "ppo.env_steps: an integer from 1 to 1e10, got 0": BODY | {"ppo": {"env_steps": 0}},
+        "ppo.env_steps: an integer from 1 to 1e10, got 'many'": BODY | {"ppo": {"env_steps": "many"}},
+        "finetune_ppo: give env_steps or total_iterations, not both": BODY
+        | {"finetune_ppo": {"env_steps": 512, "total_iterations": 2}},
     }
     for needle, body in cases.items():
         response = client.post("/api/v1/iterations", headers=admin.headers, json=body)

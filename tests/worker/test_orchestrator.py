@@ -347,3 +347,15 @@ def test_sample_pairs_with_the_parent_pairs_new_with_old_but_never_old_with_old(
     pairs = sample_pairs(new, ["A"], 100, seed=0, previous=old)
     assert sorted((a, b) for _, a, b in pairs) == [(1, 2), (1, 7), (1, 8), (2, 7), (2, 8)]
     assert sample_pairs(new, ["A"], 100, seed=0) == [("A", 1, 2)]
+
+
+def test_a_fine_tune_budget_replaces_the_originals_budget_whatever_its_unit():
+    from worker.orchestrator import finetune_ppo_config
+
+    ppo = {"preset": "cpu", "env_steps": 2_000_000, "num_envs": 64}
+    assert finetune_ppo_config(ppo, {"total_iterations": 50}) == {
+        "preset": "cpu", "num_envs": 64, "total_iterations": 50
+    }  # fmt: skip
+    assert finetune_ppo_config({"total_iterations": 9}, {"env_steps": 512}) == {"env_steps": 512}
+    assert finetune_ppo_config(ppo, {"learning_rate": 1e-4}) == {**ppo, "learning_rate": 1e-4}
+    assert ppo == {"preset": "cpu", "env_steps": 2_000_000, "num_envs": 64}  # not mutated

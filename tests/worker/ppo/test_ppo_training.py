@@ -222,3 +222,25 @@ def test_adaptive_lr_stays_in_bounds_and_kl_is_reported(tmp_path: Path, toy_fact
         tiny(total_iterations=2, adaptive_lr=False), tmp_path / "fixed", env_factory=toy_factory
     )
     assert [m["lr"] for m in fixed.metrics] == [3e-4, 3e-4]
+
+
+def test_presets_layer_under_task_overrides_and_env_steps_set_the_iterations() -> None:
+    from worker.training.ppo.config import PRESETS, iterations_for_env_steps
+
+    assert config_for_task("HandOver", "paper") == config_for_task("HandOver") == PPOConfig(task="HandOver")
+    cpu = config_for_task("HandOver", "cpu")
+    for name, value in PRESETS["cpu"].items():
+        assert getattr(cpu, name) == value, name
+    # The paper's per-task column still wins over the preset, and explicit overrides win over both.
+    lift = config_for_task("LiftUnderarm", "cpu", num_epochs=3)
+    assert (lift.rollout_steps, lift.num_epochs, lift.actor_hidden) == (20, 3, PRESETS["cpu"]["actor_hidden"])
+    # 64 envs x 8 steps = 512 per iteration: 1000 steps need 2 iterations, 1024 exactly 2, 1025 three.
+    assert iterations_for_env_steps(1000, 64, 8) == 2
+    assert [config_for_task("HandOver", "cpu", env_steps=n).total_iterations for n in (1024, 1025)] == [2, 3]
+    assert config_for_task("HandOver", "cpu", env_steps=2048, num_envs=256).total_iterations == 1
+    with pytest.raises(ValueError, match="preset must be one of"):
+        config_for_task("HandOver", "gpu")
+    with pytest.raises(ValueError, match="not both"):
+        config_for_task("HandOver", env_steps=1000, total_iterations=3)
+    with pytest.raises(ValueError, match="env_steps must be >= 1"):
+        config_for_task("HandOver", env_steps=0)

@@ -164,8 +164,44 @@ TASK_OVERRIDES: dict[str, dict[str, Any]] = {
 }
 """The paper's per-task columns; every other task uses the defaults."""
 
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "cpu": {
+        "actor_hidden": (256, 256, 128),
+        "critic_hidden": (256, 256, 128),
+        "normalize_obs": True,
+        "adaptive_lr": False,
+        "learning_rate": 3e-4,
+    },
+}
+"""Named starting points under the task overrides. `paper`: the dataclass defaults (Bi-DexHands'
+PPO, built for 2048 GPU envs). `cpu`: what learns fastest per env step and per second at 64 envs on
+2 cores; every value is an ablation in docs/ppo.md."""
 
-def config_for_task(task: str, **overrides: Any) -> PPOConfig:
-    """Defaults, then the paper's overrides for `task`, then `overrides` (which win)."""
-    values: dict[str, Any] = {"task": task, **TASK_OVERRIDES.get(task, {}), **overrides}
+Preset = Literal["paper", "cpu"]
+
+
+def iterations_for_env_steps(env_steps: int, num_envs: int, rollout_steps: int) -> int:
+    """PPO iterations that cover at least `env_steps` transitions at `num_envs * rollout_steps` each."""
+    if env_steps < 1:
+        raise ValueError(f"env_steps must be >= 1, got {env_steps}")
+    return -(-int(env_steps) // (num_envs * rollout_steps))
+
+
+def config_for_task(
+    task: str, preset: str = "paper", env_steps: int | None = None, **overrides: Any
+) -> PPOConfig:
+    """The preset, then the paper's overrides for `task`, then `overrides` (which win).
+
+    `env_steps`, when given, sets `total_iterations` to the fewest iterations that cover it (it may
+    not be combined with an explicit `total_iterations`).
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {preset!r}")
+    values: dict[str, Any] = {"task": task, **PRESETS[preset], **TASK_OVERRIDES.get(task, {}), **overrides}
+    if env_steps is not None:
+        if "total_iterations" in overrides:
+            raise ValueError("give env_steps or total_iterations, not both")
+        probe = PPOConfig(**values)
+        values["total_iterations"] = iterations_for_env_steps(env_steps, probe.num_envs, probe.rollout_steps)
     return PPOConfig(**values)

@@ -1,0 +1,210 @@
+"""``dexprefs train``: one PPO policy outside an iteration, with a live bar, resume and a learning curve.
+
+It calls the workers' `train_policy`, so a policy trained here is the same artifact an iteration
+makes: `OUT/checkpoints/iter_*/` (weights, optimiser, config, deterministic `eval.json`), plus
+`OUT/curve.csv` and `OUT/curve.png`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+console = Console(stderr=True)
+
+RUN_FILE = "run.json"
+"""The command's arguments, so `dexprefs train --out DIR` alone continues a run as it was started."""
+
+
+def _fail(message: str, code: int = 2) -> typer.Exit:
+    console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
+    return typer.Exit(code)
+
+
+def parse_overrides(pairs: list[str]) -> dict[str, Any]:
+    """`KEY=VALUE` strings -> dict; VALUE is JSON when it parses (3e-4, true, [256, 256]), else a string."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {pair!r}: expected KEY=VALUE")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+def train(
+    task: Annotated[str | None, typer.Option(help="task name (sim.list_tasks())", show_default=False)] = None,
+    env_steps: Annotated[
+        int | None,
+        typer.Option("--env-steps", min=1, help="env-step budget (N envs x 8 steps per iteration)"),
+    ] = None,
+    preset: Annotated[
+        str, typer.Option(help="cpu (fast on a few cores) or paper (Bi-DexHands' PPO)")
+    ] = "cpu",
+    seed: Annotated[int, typer.Option(help="seeds torch, numpy and the envs")] = 0,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="run folder; an existing one is resumed [default: runs/TASK-PRESET-sSEED]"),
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set", metavar="KEY=VALUE", help="a PPOConfig override (repeatable), e.g. learning_rate=1e-3"
+        ),
+    ] = None,
+    eval_every: Annotated[
+        int, typer.Option(min=1, help="env steps between checkpoints, each evaluated deterministically")
+    ] = 100_000,
+    eval_episodes: Annotated[int, typer.Option(min=0, help="episodes per checkpoint evaluation")] = 64,
+    threads: Annotated[int, typer.Option(min=1, help="torch threads (the sim keeps its own pool)")] = 1,
+) -> None:
+    """Train one policy on TASK for ENV_STEPS env steps; rerun the same command to resume after a kill.
+
+    Writes OUT/curve.csv (one row per iteration: training return and success over the last 100
+    episodes, deterministic eval at each checkpoint) and OUT/curve.png (with Bi-DexHands' PPO
+    return for HandOver and CatchUnderarm on the same axes).
+    """
+    import torch
+
+    import sim
+    from worker.training.ppo.checkpoints import latest_checkpoint, load_checkpoint
+    from worker.training.ppo.config import PRESETS, config_for_task
+    from worker.training.ppo.curve import CurveWriter, plot_curves
+    from worker.training.ppo.trainer import train_policy
+
+    run_file = out / RUN_FILE if out is not None else None
+    if run_file is not None and run_file.exists() and task is None:
+        saved_args = json.loads(run_file.read_text())
+        task, preset, seed = saved_args["task"], saved_args["preset"], saved_args["seed"]
+        env_steps = env_steps or saved_args["env_steps"]
+        set_ = set_ or saved_args["set"]
+        eval_every, eval_episodes = saved_args["eval_every"], saved_args["eval_episodes"]
+    if task is None:
+        raise _fail("--task is required (or --out of an existing run to resume it)")
+    if env_steps is None:
+        raise _fail("--env-steps is required")
+    if task not in sim.list_tasks():
+        raise _fail(f"--task: unknown task {task!r}; known: {', '.join(sim.list_tasks())}")
+    if preset not in PRESETS:
+        raise _fail(f"--preset: one of {', '.join(sorted(PRESETS))}, got {preset!r}")
+    try:
+        overrides = parse_overrides(set_ or [])
+        for key in ("task", "seed", "total_iterations", "checkpoint_every", "eval_episodes"):
+            if key in overrides:
+                raise ValueError(f"--set {key}: use the command's own option")
+        probe = config_for_task(task, preset, **overrides)
+        checkpoint_every = max(1, round(eval_every / probe.batch_size))
+        config = config_for_task(
+            task,
+            preset,
+            env_steps=env_steps,
+            seed=seed,
+            checkpoint_every=checkpoint_every,
+            eval_episodes=eval_episodes,
+            **overrides,
+        )
+    except (TypeError, ValueError) as exc:
+        raise _fail(str(exc).splitlines()[0]) from None
+
+    out = out or Path("runs") / f"{task}-{preset}-s{seed}"
+    out.mkdir(parents=True, exist_ok=True)
+    args = {
+        "task": task, "preset": preset, "seed": seed, "env_steps": env_steps, "set": set_ or [],
+        "eval_every": eval_every, "eval_episodes": eval_episodes,
+    }  # fmt: skip
+    (out / RUN_FILE).write_text(json.dumps(args, indent=2))
+
+    curve = CurveWriter(out / "curve.csv")
+    resume = latest_checkpoint(out)
+    done_iterations = load_checkpoint(resume, with_optimizer=False).iteration if resume is not None else 0
+    wall_before = curve.truncate_after(done_iterations)
+    if resume is not None:
+        console.print(f"resuming {out} after iteration {done_iterations} ({resume.name})")
+    torch.set_num_threads(threads)
+
+    started = time.perf_counter()
+    pending: dict[str, Any] = {}
+    written: set[int] = set()
+    latest: dict[str, Any] = {"eval": None}
+
+    def on_metrics(row: dict[str, Any]) -> None:
+        pending.clear()
+        pending.update(row)
+        pending["wall_s"] = wall_before + time.perf_counter() - started
+
+    def write_pending() -> None:
+        if pending and int(pending["iteration"]) not in written:
+            curve.append(pending)
+            written.add(int(pending["iteration"]))
+
+    def on_checkpoint(_path: Path, evaluation: Any) -> None:
+        if evaluation is not None:
+            pending["eval_success_rate"] = evaluation.success_rate
+            pending["eval_return"] = evaluation.mean_return
+            latest["eval"] = evaluation.success_rate
+        write_pending()
+        plot_curves({f"{task} {preset} seed {seed}": curve.rows()}, task, out / "curve.png")
+
+    def fmt(value: Any, spec: str) -> str:
+        return "-" if value is None else format(value, spec)
+
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("steps {task.fields[steps]}"),
+        TextColumn("{task.fields[sps]} steps/s"),
+        TextColumn("return {task.fields[ret]}"),
+        TextColumn("success {task.fields[succ]}"),
+        TextColumn("eval {task.fields[eval]}"),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, console=console) as bar:
+        bar_id = bar.add_task(
+            f"{task} {preset} s{seed}", total=config.total_iterations, completed=done_iterations,
+            steps="-", sps="-", ret="-", succ="-", eval="-",
+        )  # fmt: skip
+
+        def on_progress(current: int, total: int) -> None:
+            write_pending()
+            bar.update(
+                bar_id,
+                completed=current,
+                steps=f"{pending.get('global_step', 0) / 1e6:.2f}M",
+                sps=fmt(pending.get("env_steps_per_s"), ".0f"),
+                ret=fmt(pending.get("episode_return"), ".1f"),
+                succ=fmt(pending.get("success_rate"), ".2f"),
+                eval=fmt(latest["eval"], ".2f"),
+            )
+
+        try:
+            result = train_policy(
+                config, out, on_metrics=on_metrics, on_progress=on_progress, on_checkpoint=on_checkpoint
+            )
+        except ValueError as exc:  # a resume whose saved config disagrees on the networks or envs
+            raise _fail(str(exc).splitlines()[0]) from None
+    rows = curve.rows()
+    plot_curves({f"{task} {preset} seed {seed}": rows}, task, out / "curve.png")
+    evals = [r for r in rows if r["eval_success_rate"]]
+    last_eval = evals[-1] if evals else None
+    summary = {
+        "task": task,
+        "preset": preset,
+        "seed": seed,
+        "iterations": result.iteration,
+        "env_steps": int(float(rows[-1]["global_step"])) if rows else 0,
+        "wall_s": round(float(rows[-1]["wall_s"]), 1) if rows else 0.0,
+        "eval_success_rate": float(last_eval["eval_success_rate"]) if last_eval else None,
+        "eval_return": float(last_eval["eval_return"]) if last_eval else None,
+        "out": str(out),
+    }
+    print(json.dumps(summary))

@@ -1,0 +1,99 @@
+"""``dexprefs train``: a real HandOver run at a tiny budget, its curve files, resume and refusals."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from worker.training.ppo.curve import CURVE_COLUMNS, CurveWriter
+
+TINY = ["--set", "actor_hidden=[32]", "--set", "critic_hidden=[32]", "--set", "num_envs=16"]
+
+
+@pytest.fixture
+def cli():
+    from dexprefs.cli import app
+
+    runner = CliRunner()
+    return lambda *args: runner.invoke(app, ["train", *args])
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_train_writes_its_curve_and_resumes_where_it_stopped(cli, tmp_path):
+    out = tmp_path / "run"
+    common = [
+        "--task",
+        "HandOver",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--eval-every",
+        "256",
+        "--eval-episodes",
+        "4",
+    ]
+    first = cli(*common, "--env-steps", "300", *TINY)  # 16 envs x 8 steps: 3 iterations cover 300
+    assert first.exit_code == 0, first.output
+    summary = json.loads(first.stdout.strip().splitlines()[-1])
+    assert (summary["iterations"], summary["env_steps"], summary["preset"]) == (3, 384, "cpu")
+    rows = _rows(out / "curve.csv")
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
+    assert [int(r["global_step"]) for r in rows] == [128, 256, 384]
+    # checkpoint_every = round(256 / 128) = 2: iterations 2 and 3 (the last) are evaluated, 1 is not
+    assert [bool(r["eval_success_rate"]) for r in rows] == [False, True, True]
+    assert 0.0 <= float(rows[-1]["eval_success_rate"]) <= 1.0 and float(rows[-1]["eval_return"]) > 0
+    assert (out / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    config = json.loads((out / "checkpoints" / "iter_000003" / "config.json").read_text())
+    assert (config["actor_hidden"], config["adaptive_lr"], config["seed"]) == ([32], False, 3)
+
+    # --out alone continues the run as it was started; a bigger budget trains on from iteration 4.
+    again = cli("--out", str(out), "--env-steps", "640")
+    assert again.exit_code == 0, again.output
+    assert "resuming" in again.output
+    rows = _rows(out / "curve.csv")
+    assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4, 5]
+    walls = [float(r["wall_s"]) for r in rows]
+    assert walls == sorted(walls)  # training time adds up across the resume
+
+
+def test_curve_writer_drops_rows_a_resume_will_redo(tmp_path):
+    curve = CurveWriter(tmp_path / "curve.csv")
+    for i in range(1, 6):
+        curve.append({"iteration": i, "global_step": 512 * i, "wall_s": 1.5 * i, "kl": float("nan")})
+    assert curve.truncate_after(3) == pytest.approx(4.5)
+    rows = curve.rows()
+    assert [r["iteration"] for r in rows] == ["1", "2", "3"]
+    assert list(rows[0]) == list(CURVE_COLUMNS) and rows[0]["kl"] == ""  # non-finite -> empty
+    curve.append({"iteration": 4, "global_step": 2048, "wall_s": 6.0})
+    assert [r["iteration"] for r in curve.rows()] == ["1", "2", "3", "4"]
+    assert CurveWriter(tmp_path / "none.csv").truncate_after(0) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--task", "NoSuchTask", "--env-steps", "10"], "--task: unknown task 'NoSuchTask'"),
+        (["--task", "HandOver", "--env-steps", "10", "--preset", "gpu"], "--preset: one of cpu, paper"),
+        (["--task", "HandOver", "--env-steps", "10", "--set", "num_env=8"], "num_env"),
+        (["--task", "HandOver", "--env-steps", "10", "--set", "seed=3"], "--set seed: use the command's own"),
+        (["--task", "HandOver", "--env-steps", "10", "--set", "lr"], "expected KEY=VALUE"),
+        (["--task", "HandOver"], "--env-steps is required"),
+        (["--env-steps", "10"], "--task is required"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line_naming_them(cli, tmp_path, args, needle):
+    result = cli(*args, "--out", str(tmp_path / "never"))
+    assert result.exit_code == 2, result.output
+    assert needle in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "never" / "checkpoints").exists()
