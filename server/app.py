@@ -35,6 +35,25 @@ from server.services.errors import ServiceError
 FRONTEND_DIR = Path(__file__).resolve().parent.parent / "frontend"
 
 
+ROUTERS = (
+    auth.router,
+    users.router,
+    trajectories.router,
+    batches.router,
+    iterations.router,
+    pairs.router,
+    labels.router,
+    exports.router,
+    reports.router,
+    report_plots.router,
+    reward_models.router,
+    media.router,
+    health.router,
+    pages.router,
+)
+"""Every router of the service, in the order they are included (pages last: its catch-alls)."""
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
 
@@ -64,22 +83,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def _unsafe_path(_request: Request, exc: UnsafePathError) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=404)
 
-    for router in (
-        auth.router,
-        users.router,
-        trajectories.router,
-        batches.router,
-        iterations.router,
-        pairs.router,
-        labels.router,
-        exports.router,
-        reports.router,
-        report_plots.router,
-        reward_models.router,
-        media.router,
-        health.router,
-        pages.router,
-    ):
+    for router in ROUTERS:
         app.include_router(router)
     app.mount("/static", StaticFiles(directory=FRONTEND_DIR / "static"), name="static")
     return app

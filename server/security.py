@@ -12,6 +12,8 @@ import jwt
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
 
+from server.schemas.ids import MAX_ID
+
 _hasher = PasswordHasher()
 TOKEN_ALGORITHM = "HS256"
 
@@ -43,8 +45,11 @@ def decode_access_token(token: str, secret: str) -> TokenClaims | None:
     """The claims of a valid, unexpired token; None for anything else."""
     try:
         payload = jwt.decode(token, secret, algorithms=[TOKEN_ALGORITHM], options={"require": ["exp", "sub"]})
-        return TokenClaims(int(payload["sub"]), datetime.fromtimestamp(payload["exp"], UTC))
-    except (jwt.PyJWTError, ValueError, KeyError):
+        user_id = int(payload["sub"])
+        if not 1 <= user_id <= MAX_ID:  # a signed but unbindable id is no user
+            return None
+        return TokenClaims(user_id, datetime.fromtimestamp(payload["exp"], UTC))
+    except (jwt.PyJWTError, ValueError, KeyError, TypeError):
         return None
 
 

@@ -6,12 +6,13 @@ from typing import Literal
 from pydantic import BaseModel, Field
 
 from server.db.models import Choice
+from server.schemas.ids import RowId
 
 Tag = Literal["twisted_fingers", "over_stretched_hand", "jerky_motion", "fingers_through_object", "other"]
 
 
 class LabelCreate(BaseModel):
-    pair_id: int
+    pair_id: RowId
     choice: Choice
     client_token: str = Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
     """Unique per labeler and click: a resubmission with the same token stores nothing new."""

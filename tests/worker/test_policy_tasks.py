@@ -65,3 +65,25 @@ def test_train_two_policies_in_order_then_collect(db, settings):
             assert arrays["joint_pos"].shape == (row.length, 2, 24)
             assert arrays["actions"].shape == (row.length, 2, 20)
             assert arrays["qpos"].shape[0] == row.length
+
+
+@pytest.mark.slow
+def test_a_policy_row_takes_a_preset_and_a_budget_in_env_steps(db, settings):
+    import json
+
+    from worker.training.ppo.checkpoints import latest_checkpoint
+    from worker.training.ppo.config import PRESETS
+
+    store = ArtifactStore(settings.artifacts_dir)
+    config = {"preset": "cpu", "env_steps": 200, "num_envs": 8, "checkpoint_every": 2, "eval_episodes": 0}
+    with db.session() as session:
+        policy = Policy(task="HandOver", seed=0, config=config)
+        session.add(policy)
+        session.commit()
+        policy_id = policy.id
+    # 8 envs x 8 steps = 64 per iteration: 4 iterations are the fewest that cover 200 env steps.
+    assert train_policy_row(db, store, policy_id) == 4
+    saved = json.loads((latest_checkpoint(store.path(f"policies/{policy_id}")) / "config.json").read_text())
+    assert saved["total_iterations"] == 4 and saved["num_envs"] == 8
+    assert saved["adaptive_lr"] is PRESETS["cpu"]["adaptive_lr"]
+    assert saved["actor_hidden"] == list(PRESETS["cpu"]["actor_hidden"])

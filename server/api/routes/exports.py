@@ -7,6 +7,7 @@ from fastapi.responses import StreamingResponse
 
 from server.api.deps import AdminDep, ArtifactStoreDep, DatabaseDep, SessionDep
 from server.db.models import Batch
+from server.schemas.ids import MAX_ID
 from server.services.exports import stream_preferences
 
 router = APIRouter(prefix="/api/v1/exports", tags=["exports"])
@@ -18,7 +19,9 @@ def export_preferences(
     session: SessionDep,
     store: ArtifactStoreDep,
     _admin: AdminDep,
-    batch: int | None = Query(default=None, description="only this batch; all batches when left out"),
+    batch: int | None = Query(
+        default=None, ge=1, le=MAX_ID, description="only this batch; all batches when left out"
+    ),
     format: Literal["parquet"] = Query(default="parquet"),
 ):
     """A streamed zip: Parquet tables, npz arrays, metadata.json and a dataset card."""

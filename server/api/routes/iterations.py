@@ -3,6 +3,7 @@ from __future__ import annotations
 from fastapi import APIRouter, status
 
 from server.api.deps import AdminDep, SessionDep, SettingsDep
+from server.schemas.ids import PathId
 from server.schemas.iterations import (
     EvaluateAccepted,
     EvaluateRequest,
@@ -31,13 +32,13 @@ def list_iterations(session: SessionDep, _admin: AdminDep):
 
 
 @router.get(PREFIX + "/{iteration_id}", response_model=IterationDetail)
-def get_iteration(iteration_id: int, session: SessionDep, _admin: AdminDep):
+def get_iteration(iteration_id: PathId, session: SessionDep, _admin: AdminDep):
     """Phase, progress per phase (current / total), and every job with its status and error."""
     return service.detail(session, iteration_id)
 
 
 @router.post(PREFIX + "/{iteration_id}/cancel", response_model=IterationDetail)
-def cancel_iteration(iteration_id: int, session: SessionDep, _admin: AdminDep):
+def cancel_iteration(iteration_id: PathId, session: SessionDep, _admin: AdminDep):
     service.cancel(session, iteration_id)
     return service.detail(session, iteration_id)
 
@@ -45,7 +46,7 @@ def cancel_iteration(iteration_id: int, session: SessionDep, _admin: AdminDep):
 @router.post(
     PREFIX + "/{iteration_id}/advance", response_model=IterationDetail, status_code=status.HTTP_202_ACCEPTED
 )
-def advance_iteration(iteration_id: int, session: SessionDep, settings: SettingsDep, _admin: AdminDep):
+def advance_iteration(iteration_id: PathId, session: SessionDep, settings: SettingsDep, _admin: AdminDep):
     """End labeling early: the reward model trains on the labels that are in."""
     service.advance(session, settings, iteration_id)
     return service.detail(session, iteration_id)
@@ -55,7 +56,7 @@ def advance_iteration(iteration_id: int, session: SessionDep, settings: Settings
     PREFIX + "/{iteration_id}/evaluate", response_model=EvaluateAccepted, status_code=status.HTTP_202_ACCEPTED
 )
 def evaluate_iteration(
-    iteration_id: int,
+    iteration_id: PathId,
     session: SessionDep,
     settings: SettingsDep,
     admin: AdminDep,

@@ -14,6 +14,7 @@ from fastapi.templating import Jinja2Templates
 from server.api.deps import SESSION_COOKIE, ArtifactStoreDep, OptionalUser, SessionDep, SettingsDep
 from server.db.models import Role
 from server.repositories.users import Principal
+from server.schemas.ids import PathId
 from server.schemas.iterations import PHASES
 from server.security import create_access_token
 from server.services import dashboard
@@ -129,7 +130,7 @@ def iterations_page(request: Request, user: OptionalUser, session: SessionDep):
 
 @router.get("/admin/iterations/{iteration_id}", response_class=HTMLResponse)
 def iteration_page(
-    request: Request, iteration_id: int, user: OptionalUser, session: SessionDep, store: ArtifactStoreDep
+    request: Request, iteration_id: PathId, user: OptionalUser, session: SessionDep, store: ArtifactStoreDep
 ):
     """One iteration: live phase progress and jobs, labels and throughput, the RM, learning curves
     and the report (preference, success, consistency, diversity and t-SNE)."""

@@ -6,6 +6,7 @@ from fastapi import APIRouter, Query, Response, status
 
 from server.api.deps import CurrentLabeler, SessionDep, SettingsDep
 from server.api.media_urls import media_url
+from server.schemas.ids import PathId, RowId
 from server.schemas.pairs import PairPublic, PairSide
 from server.services.labeling import next_pair, release_pair
 
@@ -21,7 +22,9 @@ def get_next_pair(
     session: SessionDep,
     settings: SettingsDep,
     labeler: CurrentLabeler,
-    exclude: Annotated[list[int], Query(max_length=4, description="pairs already on screen (prefetch)")] = [],  # noqa: B006
+    exclude: Annotated[
+        list[RowId], Query(max_length=4, description="pairs already on screen (prefetch)")
+    ] = [],  # noqa: B006
 ):
     """Lease the next pair. Left/right order is random per lease and stored with the lease."""
     leased = next_pair(session, labeler.id, settings.lease_seconds, exclude)
@@ -46,7 +49,7 @@ def get_next_pair(
 
 
 @router.delete("/{pair_id}/lease", status_code=status.HTTP_204_NO_CONTENT)
-def give_back(pair_id: int, session: SessionDep, labeler: CurrentLabeler):
+def give_back(pair_id: PathId, session: SessionDep, labeler: CurrentLabeler):
     """Hand a held pair back to the queue (skip, or leaving the page)."""
     release_pair(session, labeler.id, pair_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)

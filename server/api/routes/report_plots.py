@@ -17,6 +17,7 @@ from fastapi import APIRouter, Request, status
 from fastapi.responses import Response
 
 from server.api.deps import AdminDep, ArtifactStoreDep, SessionDep
+from server.schemas.ids import PathId
 from server.services import dashboard, plots
 from server.services.errors import NotFound
 from server.services.reports import iteration_report
@@ -70,14 +71,14 @@ def _png(request: Request, etag: str, render: Callable[[], bytes]) -> Response:
 
 
 @router.get("/{iteration_id}/throughput", response_model=dashboard.Throughput)
-def labeler_throughput(iteration_id: int, session: SessionDep, _admin: AdminDep):
+def labeler_throughput(iteration_id: PathId, session: SessionDep, _admin: AdminDep):
     """Labels on the iteration's train and eval batches: in the last hour, and per labeler (labels,
     last hour, labels per hour of labeling)."""
     return dashboard.throughput(session, iteration_id)
 
 
 @router.get("/{iteration_id}/plots/learning_curves.png", response_class=Response, responses=PNG_RESPONSES)
-def learning_curves_plot(iteration_id: int, request: Request, session: SessionDep, _admin: AdminDep):
+def learning_curves_plot(iteration_id: PathId, request: Request, session: SessionDep, _admin: AdminDep):
     """Task reward, success rate and r_HF per PPO iteration: one column per task, one line per
     policy coloured by kind; a fine-tuning run continues after its parent's (dashed) curve."""
     etag = dashboard.learning_curves_etag(session, iteration_id)
@@ -92,7 +93,7 @@ def learning_curves_plot(iteration_id: int, request: Request, session: SessionDe
 
 
 @router.get("/{iteration_id}/plots/consistency.png", response_class=Response, responses=PNG_RESPONSES)
-def consistency_plot(iteration_id: int, request: Request, session: SessionDep, _admin: AdminDep):
+def consistency_plot(iteration_id: PathId, request: Request, session: SessionDep, _admin: AdminDep):
     """c_HF against the RM score, one point per policy (colour: task, marker: kind), Pearson's r in
     the title; 404 until the evaluation has been analysed."""
     points = dashboard.consistency_points(iteration_report(session, iteration_id).consistency)
@@ -106,7 +107,7 @@ def consistency_plot(iteration_id: int, request: Request, session: SessionDep, _
 
 @router.get("/{iteration_id}/plots/tsne/{task}.png", response_class=Response, responses=PNG_RESPONSES)
 def tsne_plot(
-    iteration_id: int,
+    iteration_id: PathId,
     task: str,
     request: Request,
     session: SessionDep,

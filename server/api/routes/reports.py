@@ -3,6 +3,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from server.api.deps import AdminDep, SessionDep
+from server.schemas.ids import PathId
 from server.schemas.reports import IterationReport, LabelQualityReport
 from server.services.quality import label_quality
 from server.services.reports import iteration_report
@@ -17,7 +18,7 @@ def labelers_report(session: SessionDep, _admin: AdminDep):
 
 
 @router.get("/{iteration_id}", response_model=IterationReport)
-def iteration_report_route(iteration_id: int, session: SessionDep, _admin: AdminDep):
+def iteration_report_route(iteration_id: PathId, session: SessionDep, _admin: AdminDep):
     """Preference table (Policy+RM / Original / Not Sure per task, seen and unseen), success rates
     (mean +- std over seeds, original vs fine-tuned), c_HF per policy and set beside the RM score,
     diversity and t-SNE paths, labeler agreement. RM scores and diversity appear once the

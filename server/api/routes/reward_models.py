@@ -9,6 +9,7 @@ from sqlalchemy import select
 
 from server.api.deps import AdminDep, ArtifactStoreDep, SessionDep
 from server.db.models import RewardModel
+from server.schemas.ids import PathId
 from server.schemas.reward_models import RewardModelPublic
 
 router = APIRouter(prefix="/api/v1/reward-models", tags=["reward models"])
@@ -33,7 +34,7 @@ def list_reward_models(session: SessionDep, _admin: AdminDep):
 
 
 @router.get("/{reward_model_id}", response_model=RewardModelPublic)
-def get_reward_model(reward_model_id: int, session: SessionDep, _admin: AdminDep):
+def get_reward_model(reward_model_id: PathId, session: SessionDep, _admin: AdminDep):
     row = session.get(RewardModel, reward_model_id)
     if row is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"reward model {reward_model_id} not found")
@@ -42,7 +43,7 @@ def get_reward_model(reward_model_id: int, session: SessionDep, _admin: AdminDep
 
 @router.get("/{reward_model_id}/download", response_class=StreamingResponse)
 def download_reward_model(
-    reward_model_id: int, session: SessionDep, store: ArtifactStoreDep, _admin: AdminDep
+    reward_model_id: PathId, session: SessionDep, store: ArtifactStoreDep, _admin: AdminDep
 ):
     """A zip with the TorchScript module (``torch.jit.load(path)(windows [B, 352])``), the
     safetensors state dict, its config and a card with metrics, data summary and parent."""

@@ -10,6 +10,7 @@ from server.api.media_urls import media_url
 from server.config import Settings
 from server.db.models import Trajectory
 from server.repositories import trajectories as trajectories_repo
+from server.schemas.ids import PathId
 from server.schemas.trajectories import TrajectoryCreated, TrajectoryPublic
 from server.services.errors import Invalid
 from server.services.trajectories import create_uploaded, may_view
@@ -70,13 +71,13 @@ def to_public(trajectory: Trajectory, settings: Settings) -> TrajectoryPublic:
 
 
 @router.get("/{trajectory_id}", response_model=TrajectoryPublic)
-def get_trajectory(trajectory_id: int, session: SessionDep, user: CurrentUser, settings: SettingsDep):
+def get_trajectory(trajectory_id: PathId, session: SessionDep, user: CurrentUser, settings: SettingsDep):
     """Admins: any trajectory. Labelers: only the two of the pair they hold (404 otherwise)."""
     return to_public(_visible(session, user, trajectory_id), settings)
 
 
 @router.get("/{trajectory_id}/arrays", response_class=FileResponse)
-def get_arrays(trajectory_id: int, session: SessionDep, user: CurrentUser, store: ArtifactStoreDep):
+def get_arrays(trajectory_id: PathId, session: SessionDep, user: CurrentUser, store: ArtifactStoreDep):
     trajectory = _visible(session, user, trajectory_id)
     path = store.path(trajectory.npz_path)
     if not path.is_file():
