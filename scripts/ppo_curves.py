@@ -1,7 +1,7 @@
 """`dexprefs train` runs side by side: one figure, and a markdown table (the plots and tables of docs/ppo.md).
 
     .venv/bin/python scripts/ppo_curves.py OUT.png TASK LABEL=RUN_DIR [LABEL=RUN_DIR ...] [--title T]
-        [--at 250000 500000]
+        [--at 250000 500000] [--no-reference]
 
 The table has, per run and per `--at` budget, the training return and success (the last 100
 episodes at the first iteration that reaches the budget), the deterministic evaluation of the last
@@ -25,6 +25,9 @@ def main() -> None:
     ap.add_argument("task")
     ap.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR")
     ap.add_argument("--title", default=None)
+    ap.add_argument(
+        "--no-reference", action="store_true", help="leave out Bi-DexHands' points (linear x axis)"
+    )
     ap.add_argument("--at", type=float, nargs="+", default=[], help="env-step budgets for the table")
     args = ap.parse_args()
     runs = {}
@@ -36,7 +39,7 @@ def main() -> None:
         if not rows:
             ap.error(f"{folder}: no curve.csv rows")
         runs[label] = rows
-    print(plot_curves(runs, args.task, args.png, title=args.title))
+    print(plot_curves(runs, args.task, args.png, title=args.title, reference=not args.no_reference))
     if args.at:
         print(markdown_table(runs, args.at))
 

@@ -172,6 +172,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "normalize_obs": True,
         "adaptive_lr": False,
         "learning_rate": 3e-4,
+        "num_epochs": 2,
     },
 }
 """Named starting points under the task overrides. `paper`: the dataclass defaults (Bi-DexHands'

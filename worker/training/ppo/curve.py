@@ -89,14 +89,18 @@ def _floats(rows: Sequence[Mapping[str, str]], x: str, y: str) -> tuple[list[flo
 
 
 def plot_curves(
-    runs: Mapping[str, Sequence[Mapping[str, str]]], task: str, png_path: str | Path, title: str | None = None
+    runs: Mapping[str, Sequence[Mapping[str, str]]],
+    task: str,
+    png_path: str | Path,
+    title: str | None = None,
+    reference: bool = True,
 ) -> Path:
     """Return and success against env steps for one or more runs (label -> curve.csv rows).
 
     Left: training episode return (solid) and deterministic eval return (dots), with Bi-DexHands'
-    PPO test return for `task` as black squares when `BIDEXHANDS_PPO_RETURN` has it. Right: training
-    success (solid) and deterministic eval success (dots). The x axis is logarithmic when the
-    Bi-DexHands points are drawn, so 1e5-1e8 steps share one axis.
+    PPO test return for `task` as black squares when `BIDEXHANDS_PPO_RETURN` has it and `reference`
+    is on. Right: training success (solid) and deterministic eval success (dots). The x axis is
+    logarithmic when the Bi-DexHands points are drawn, so 1e5-1e8 steps share one axis.
     """
     import matplotlib
 
@@ -111,11 +115,11 @@ def plot_curves(
         ax_ret.plot(*_floats(rows, "global_step", "eval_return"), "o", color=color, ms=3)
         ax_succ.plot(*_floats(rows, "global_step", "success_rate"), color=color, lw=1.2, label=label)
         ax_succ.plot(*_floats(rows, "global_step", "eval_success_rate"), "o", color=color, ms=3)
-    reference = BIDEXHANDS_PPO_RETURN.get(task)
-    if reference:
+    points = BIDEXHANDS_PPO_RETURN.get(task) if reference else None
+    if points:
         ax_ret.plot(
-            [s for s, _ in reference],
-            [r for _, r in reference],
+            [s for s, _ in points],
+            [r for _, r in points],
             "ks",
             ms=6,
             label="Bi-DexHands PPO (10 seeds)",
