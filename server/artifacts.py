@@ -22,7 +22,7 @@ class ArtifactStore:
     def path(self, relative: str) -> Path:
         """The absolute path of ``relative`` inside the store; refuses anything that escapes it."""
         parts = PurePosixPath(relative.replace("\\", "/"))
-        if parts.is_absolute() or ".." in parts.parts or not parts.parts:
+        if "\x00" in relative or parts.is_absolute() or ".." in parts.parts or not parts.parts:
             raise UnsafePathError(f"path {relative!r} is not inside the artifact folder")
         resolved = (self.root / parts).resolve()
         if not resolved.is_relative_to(self.root):

@@ -78,6 +78,9 @@ class Settings(BaseSettings):
     max_upload_mb: int = Field(default=512, ge=1)
     """Largest trajectory upload (arrays plus video) accepted."""
 
+    max_npz_uncompressed_mb: int = Field(default=1024, ge=1)
+    """Largest total size the arrays of an uploaded ``.npz`` may unpack to."""
+
     demo_seeds_per_task: int = Field(default=6, ge=2, le=50)
     """Scripted rollouts per task that ``dexprefs demo`` (first ``make run``) renders."""
 

@@ -11,6 +11,13 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
+TASK_NAMES = (
+    "ShadowHand", "HandOver", "CatchUnderarm", "CatchOver2Underarm", "CatchAbreast",
+    "TwoCatchUnderarm", "CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast",
+)  # fmt: skip
+"""The tasks an iteration can train: ``sim.list_tasks()``, listed here because the API process
+never imports sim (``tests/server/test_iterations.py`` checks that the two agree)."""
+
 PPO_FIELDS = frozenset(
     {
         "num_envs", "total_iterations", "device", "rollout_steps", "gamma", "gae_lambda",
@@ -103,6 +110,10 @@ class IterationCreate(BaseModel):
     @field_validator("tasks")
     @classmethod
     def _distinct_tasks(cls, tasks: list[str]) -> list[str]:
+        unknown = [task for task in tasks if task not in TASK_NAMES]
+        if unknown:
+            shown = ", ".join(repr(task[:64]) for task in unknown[:5])
+            raise ValueError(f"tasks: unknown task(s) {shown}; known: {', '.join(TASK_NAMES)}")
         if len(set(tasks)) != len(tasks):
             raise ValueError("tasks: each task at most once")
         return tasks

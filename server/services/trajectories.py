@@ -33,13 +33,43 @@ class ValidatedArrays:
     episode_return: float | None
 
 
-def validate_arrays(data: bytes) -> ValidatedArrays:
+DEFAULT_MAX_NPZ_BYTES = 1 << 30
+
+
+def _check_npz_members(data: bytes, max_uncompressed_bytes: int) -> None:
+    """Every member is a ``.npy`` and the members unpack to at most ``max_uncompressed_bytes``,
+    read from the zip directory before anything is decompressed (a small upload can unpack huge)."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            members = archive.infolist()
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
+        raise Invalid(f"arrays: not a readable .npz file ({exc.__class__.__name__})") from None
+    for member in members:
+        if not member.filename.endswith(".npy"):
+            raise Invalid(f"arrays: member {member.filename[:80]!r} is not a .npy array")
+    unpacked = sum(member.file_size for member in members)
+    if unpacked > max_uncompressed_bytes:
+        raise Invalid(
+            f"arrays: unpacks to {unpacked} bytes, more than the {max_uncompressed_bytes} allowed "
+            "(DEXPREFS_MAX_NPZ_UNCOMPRESSED_MB)"
+        )
+
+
+def validate_arrays(data: bytes, max_uncompressed_bytes: int = DEFAULT_MAX_NPZ_BYTES) -> ValidatedArrays:
     """Check an uploaded ``.npz`` against the contract; raise Invalid naming the first problem."""
+    _check_npz_members(data, max_uncompressed_bytes)
     try:
         archive = np.load(io.BytesIO(data), allow_pickle=False)
         arrays = {name: archive[name] for name in archive.files}
-    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+    except NotImplementedError as exc:  # zipfile: a compression method it cannot read
+        raise Invalid(f"arrays: unsupported zip compression ({exc})") from None
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError, AttributeError, KeyError) as exc:
         raise Invalid(f"arrays: not a readable .npz file ({exc.__class__.__name__})") from None
+    for name, value in arrays.items():
+        if not isinstance(
+            value, np.ndarray
+        ):  # numpy hands back raw bytes for a member without the .npy header
+            raise Invalid(f"arrays: member {name[:80]!r} is not a readable .npy array")
 
     for name in ("joint_pos", "actions"):
         if name not in arrays:
@@ -109,13 +139,14 @@ def create_uploaded(
     policy_name: str | None,
     arrays: bytes,
     video: bytes | None,
+    max_uncompressed_bytes: int = DEFAULT_MAX_NPZ_BYTES,
 ) -> Trajectory:
     """Validate, then store files and row together; on any failure nothing is left behind."""
     if not TASK_PATTERN.match(task):
         raise Invalid("task: must start with a letter and use only letters, digits, '_' or '-' (at most 64)")
     if policy_name is not None and not (1 <= len(policy_name) <= 128):
         raise Invalid("policy: must be 1 to 128 characters")
-    checked = validate_arrays(arrays)
+    checked = validate_arrays(arrays, max_uncompressed_bytes)
     suffix = video_suffix(video) if video is not None else None
 
     staging = f"uploads/{uuid.uuid4().hex}"

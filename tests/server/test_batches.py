@@ -48,12 +48,20 @@ def test_invalid_pairs_are_422_and_store_nothing(client, admin, upload, db):
         ([[a, b], [a, other]], "different tasks"),
         ([[a, 999_999]], "trajectory 999999 does not exist"),
         ([[a, a]], "paired with itself"),
+        ([[a, b], [b, a]], "pairs[1]: the same two trajectories as pairs[0]"),
+        ([[a, b], [a, b]], "pairs[1]: the same two trajectories as pairs[0]"),
     ):
         response = client.post(
             "/api/v1/batches", headers=admin.headers, json={"purpose": "train", "pairs": pairs}
         )
         assert response.status_code == 422, pairs
         assert message in response.json()["detail"]
+    unknown = client.post(
+        "/api/v1/batches",
+        headers=admin.headers,
+        json={"purpose": "train", "pairs": [[a, b]], "iteration_id": 4242},
+    )
+    assert unknown.status_code == 422 and "iteration_id: iteration 4242 does not exist" in unknown.text
     assert (
         client.post(
             "/api/v1/batches", headers=admin.headers, json={"purpose": "nope", "pairs": [[a, b]]}

@@ -24,6 +24,13 @@ def test_config_field_names_match_the_worker_dataclasses():
     assert names(FinetuneRewardConfig) == FINETUNE_FIELDS
 
 
+def test_task_names_match_the_registry():
+    import sim
+    from server.schemas.iterations import TASK_NAMES
+
+    assert list(TASK_NAMES) == sim.list_tasks()
+
+
 def test_preset_names_match_the_worker():
     from worker.training.ppo.config import PRESETS
 
@@ -38,6 +45,9 @@ def test_bad_bodies_get_422_with_the_reason(client, admin):
         "Extra inputs are not permitted": BODY | {"rollouts": 3},
         "rm: unknown field(s) steps": BODY | {"rm": {"steps": 3}},
         "ppo.preset: one of paper, cpu, got 'gpu'": BODY | {"ppo": {"preset": "gpu"}},
+        "tasks: unknown task(s) 'NoSuchTask'": BODY | {"tasks": ["NoSuchTask"]},
+        "tasks: unknown task(s) ''": BODY | {"tasks": [""]},
+        "tasks: unknown task(s) 'xxxxxxxx": BODY | {"tasks": ["x" * 10_000]},
         "ppo.env_steps: an integer from 1 to 1e10, got 0": BODY | {"ppo": {"env_steps": 0}},
         "ppo.env_steps: an integer from 1 to 1e10, got 'many'": BODY | {"ppo": {"env_steps": "many"}},
         "finetune_ppo: give env_steps or total_iterations, not both": BODY

@@ -29,5 +29,7 @@ def test_tampered_missing_or_escaping_media_paths_are_refused(client, admin, upl
         "/media/../../etc/passwd",
         "/media/%2e%2e/%2e%2e/etc/passwd",
         "/media/trajectories/../../secret_key",
+        "/media/%00",
+        "/media/trajectories/%00/video.mp4",
     ):
         assert client.get(escape, headers=admin.headers).status_code == 404

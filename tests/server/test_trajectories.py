@@ -97,6 +97,64 @@ def test_bad_uploads_are_422_naming_the_problem_and_store_nothing(
     assert _stored(db, settings) == before
 
 
+def _zip_with(members: dict[str, bytes], compression: int = 0) -> bytes:
+    import zipfile
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=compression) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    return buffer.getvalue()
+
+
+def _unknown_compression_npz() -> bytes:
+    """A valid .npz whose headers name compression method 99, which zipfile cannot read."""
+    data = bytearray(_zip_with({"joint_pos.npy": _npy(JP), "actions.npy": _npy(AC)}))
+    for signature, offset in ((b"PK\x03\x04", 8), (b"PK\x01\x02", 10)):  # local and central headers
+        start = data.find(signature)
+        while start != -1:
+            data[start + offset : start + offset + 2] = (99).to_bytes(2, "little")
+            start = data.find(signature, start + 4)
+    return bytes(data)
+
+
+def _npy(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return buffer.getvalue()
+
+
+@pytest.mark.parametrize(
+    ("arrays", "message"),
+    [
+        (_zip_with({"joint_pos.npy": _npy(JP), "notes.txt": b"hello"}), "member 'notes.txt' is not a .npy"),
+        (_zip_with({"joint_pos.npy": b"not an array", "actions.npy": _npy(AC)}), "not a readable .npy array"),
+        (_unknown_compression_npz(), "unsupported zip compression"),
+    ],
+)
+def test_malformed_npz_members_are_422_and_store_nothing(client, admin, db, settings, arrays, message):
+    before = _stored(db, settings)
+    response = _post(client, admin.headers, arrays, video=FAKE_MP4)
+    assert response.status_code == 422, response.text
+    assert message in response.json()["detail"]
+    assert _stored(db, settings) == before
+
+
+def test_an_npz_that_unpacks_past_the_limit_is_422(client, admin, db, settings, app):
+    import zipfile
+
+    app.state.settings.max_npz_uncompressed_mb = 1
+    big = _zip_with(
+        {"joint_pos.npy": _npy(np.zeros((6000, 2, 24), np.float32)), "actions.npy": _npy(AC)},
+        compression=zipfile.ZIP_DEFLATED,
+    )
+    assert len(big) < 100_000  # zeros deflate to almost nothing; the directory says 2.3 MB
+    before = _stored(db, settings)
+    response = _post(client, admin.headers, big, video=FAKE_MP4)
+    assert response.status_code == 422 and "unpacks to" in response.json()["detail"], response.text
+    assert _stored(db, settings) == before
+
+
 def test_bad_task_name_is_422(client, admin):
     response = _post(client, admin.headers, npz_bytes(), task="../etc")
     assert response.status_code == 422 and "task" in response.json()["detail"]

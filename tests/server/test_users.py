@@ -34,3 +34,17 @@ def test_invalid_user_bodies_are_422(client, admin):
         response = client.post("/api/v1/users", headers=admin.headers, json=body)
         assert response.status_code == 422
         assert field in str(response.json()["detail"])
+
+
+def test_a_profile_with_non_finite_numbers_gets_a_422_that_is_json(client, admin):
+    for raw in ('{"teacher": {"beta": NaN}}', '{"teacher": {"beta": 1e400}}', '{"eps": -Infinity}'):
+        body = (
+            '{"username": "nan-user", "password": "password-123", "role": "labeler", "profile": ' + raw + "}"
+        )
+        response = client.post(
+            "/api/v1/users", headers={**admin.headers, "Content-Type": "application/json"}, content=body
+        )
+        assert response.status_code == 422, response.text
+        assert "profile" in str(response.json()["detail"])
+    login = client.post("/api/v1/auth/token", data={"username": "nan-user", "password": "password-123"})
+    assert login.status_code == 401  # nothing was stored

@@ -41,7 +41,9 @@ async def upload_trajectory(
     limit = settings.max_upload_mb << 20
     arrays_bytes = await _read_limited(arrays, "arrays", limit)
     video_bytes = await _read_limited(video, "video", limit) if video is not None else None
-    trajectory = create_uploaded(session, store, task, policy, arrays_bytes, video_bytes)
+    trajectory = create_uploaded(
+        session, store, task, policy, arrays_bytes, video_bytes, settings.max_npz_uncompressed_mb << 20
+    )
     return TrajectoryCreated(id=trajectory.id, task=trajectory.task, length=trajectory.length)
 
 
