@@ -23,6 +23,7 @@ declare -A runs=(
   [envs32]="$FIVE --set num_envs=32"
   [envs256]="$FIVE --set num_envs=256"
   [std05]="$FIVE --set init_noise_std=0.5"
+  [anneal]="--set anneal_lr=true"
 )
 names=("$@")
 [ ${#names[@]} -gt 0 ] || names=("${!runs[@]}")

@@ -1,11 +1,15 @@
 """Enqueue Celery tasks by name, only after the transaction that asked for them commits.
 
 The API process never imports the worker: it sends a task name and ids. A rolled-back request
-sends nothing.
+sends nothing. A send that fails after the commit (broker down, a result backend it cannot open)
+is logged and left to the worker's periodic tick, which advances every unfinished iteration and
+re-sends jobs still queued after ``queued_job_seconds``: the request that committed answers with
+its stored row instead of a 500 that would make a client retry and store a second one.
 """
 
 from __future__ import annotations
 
+import logging
 from functools import lru_cache
 from typing import Any
 
@@ -14,6 +18,8 @@ from sqlalchemy import event
 from sqlalchemy.orm import Session
 
 from server.config import Settings
+
+log = logging.getLogger(__name__)
 
 QUEUE_OF = {"sim": "sim", "ppo": "train", "rm": "train", "iteration": "sim", "system": "sim"}
 """Task-name prefix -> queue: simulation and rendering on ``sim``, training on ``train``."""
@@ -36,6 +42,11 @@ def send_now(settings: Settings, task_name: str, *args: Any) -> None:
 
 def enqueue_after_commit(session: Session, settings: Settings, task_name: str, *args: Any) -> None:
     def _send(_session: Session) -> None:
-        send_now(settings, task_name, *args)
+        try:
+            send_now(settings, task_name, *args)
+        except Exception:  # noqa: BLE001  (committed already: the periodic tick sends it later)
+            log.warning(
+                "could not send %s%r after commit; the worker's tick will", task_name, args, exc_info=True
+            )
 
     event.listen(session, "after_commit", _send, once=True)

@@ -23,7 +23,7 @@ PPO_FIELDS = frozenset(
         "num_envs", "total_iterations", "device", "rollout_steps", "gamma", "gae_lambda",
         "bootstrap_truncated", "num_epochs", "num_minibatches", "clip_range", "clip_value_loss",
         "value_loss_coef", "entropy_coef", "max_grad_norm", "normalize_advantages", "learning_rate",
-        "adaptive_lr", "desired_kl", "lr_min", "lr_max", "actor_hidden", "critic_hidden",
+        "adaptive_lr", "anneal_lr", "desired_kl", "lr_min", "lr_max", "actor_hidden", "critic_hidden",
         "init_noise_std", "obs_clip", "normalize_obs", "variant", "zeta", "xi", "diversity_delta",
         "checkpoint_every", "eval_episodes", "eval_deterministic", "keep_success_threshold",
     }

@@ -89,6 +89,18 @@ def test_launch_read_and_cancel(client, admin):
     assert again.status_code == 409
 
 
+def test_a_committed_iteration_whose_message_cannot_be_sent_is_202_once(client, admin, app, tmp_path, caplog):
+    # A result backend in a folder that does not exist: sending raises after the commit.
+    app.state.settings.result_backend = f"db+sqlite:///{tmp_path}/missing/dir/results.sqlite"
+    app.state.settings.broker_url = f"sqla+sqlite:///{tmp_path}/missing/dir/broker.sqlite"
+    response = client.post("/api/v1/iterations", headers=admin.headers, json=BODY)
+    assert response.status_code == 202, response.text
+    listed = client.get("/api/v1/iterations", headers=admin.headers).json()
+    assert [i["id"] for i in listed["data"]] == [response.json()["id"]]
+    assert listed["data"][0]["status"] == "created"  # the worker's tick advances it once it can
+    assert any("could not send iteration.advance" in r.getMessage() for r in caplog.records)
+
+
 def test_a_later_iteration_needs_a_done_parent_with_the_tasks(client, admin, db):
     first = client.post("/api/v1/iterations", headers=admin.headers, json=BODY).json()["id"]
     response = client.post("/api/v1/iterations", headers=admin.headers, json=BODY | {"parent_id": first})
@@ -153,3 +165,22 @@ def test_the_admin_page_shows_iterations_with_progress_bars(client, make_user):
     )
     assert client.get("/static/js/admin.js").status_code == 200
     assert client.get("/api/v1/iterations").json()["count"] == 1  # the page's cookie works for its refresh
+
+
+def test_the_competent_originals_config_is_a_valid_iteration():
+    import json
+    from pathlib import Path
+
+    from server.schemas.iterations import IterationCreate
+    from worker.training.ppo.config import config_for_task
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "results" / "competent.json"
+    body = IterationCreate.model_validate(json.loads(path.read_text()))
+    ppo = config_for_task(body.tasks[0], **body.ppo, seed=0)
+    assert (ppo.variant, ppo.adaptive_lr, body.seeds_per_task) == ("diversity", False, 3)
+    assert (
+        ppo.total_iterations * ppo.batch_size
+        >= body.ppo["env_steps"]
+        > (ppo.total_iterations - 1) * ppo.batch_size
+    )
+    assert ppo.keep_success_threshold == 0.9

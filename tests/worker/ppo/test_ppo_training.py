@@ -244,3 +244,18 @@ def test_presets_layer_under_task_overrides_and_env_steps_set_the_iterations() -
         config_for_task("HandOver", env_steps=1000, total_iterations=3)
     with pytest.raises(ValueError, match="env_steps must be >= 1"):
         config_for_task("HandOver", env_steps=0)
+
+
+def test_anneal_lr_falls_linearly_over_the_budget_and_follows_an_extended_one(
+    tmp_path: Path, toy_factory
+) -> None:  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    cfg = tiny(adaptive_lr=False, anneal_lr=True, learning_rate=1e-3, total_iterations=10, checkpoint_every=5)
+    first = train_policy(cfg, tmp_path, env_factory=toy_factory)
+    assert [m["lr"] for m in first.metrics] == pytest.approx([1e-3 * (1 - k / 10) for k in range(10)])
+    # Resumed with a budget of 20, iterations 11-20 follow the new schedule.
+    more = train_policy(dataclasses.replace(cfg, total_iterations=20), tmp_path, env_factory=toy_factory)
+    assert [m["lr"] for m in more.metrics] == pytest.approx([1e-3 * (1 - k / 20) for k in range(10, 20)])
+    with pytest.raises(ValueError, match="anneal_lr needs adaptive_lr=False"):
+        PPOConfig(anneal_lr=True)

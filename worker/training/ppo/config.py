@@ -68,6 +68,9 @@ class PPOConfig:
     """Adapt lr per minibatch from the analytic Gaussian KL(old || new)."""
     desired_kl: float = 0.016
     """Target KL: KL > 2 * desired -> lr / 1.5; KL < desired / 2 -> lr * 1.5."""
+    anneal_lr: bool = False
+    """With a fixed lr (`adaptive_lr=False`): lr falls linearly from `learning_rate` at the first
+    iteration to 0 after the last, so a fixed budget ends on small, settling steps."""
     lr_min: float = 1e-5
     """Lower bound of the adaptive lr."""
     lr_max: float = 1e-2
@@ -112,6 +115,8 @@ class PPOConfig:
         self.critic_hidden = tuple(int(h) for h in self.critic_hidden)
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.anneal_lr and self.adaptive_lr:
+            raise ValueError("anneal_lr needs adaptive_lr=False (the adaptive schedule sets lr itself)")
         if (self.num_envs * self.rollout_steps) % self.num_minibatches:
             raise ValueError("num_envs * rollout_steps must be divisible by num_minibatches")
 

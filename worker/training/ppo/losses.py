@@ -73,6 +73,11 @@ def adapt_learning_rate(lr: float, kl: float, desired_kl: float, lr_min: float, 
     return min(max(lr, lr_min), lr_max)
 
 
+def annealed_learning_rate(initial: float, iteration: int, total_iterations: int) -> float:
+    """lr of iteration k (1-based) of K: initial * (1 - (k - 1) / K), from `initial` down to initial / K."""
+    return initial * (1.0 - (iteration - 1) / total_iterations)
+
+
 def guarded_pole_term(log_p: torch.Tensor, delta: float) -> torch.Tensor:
     """-1 / (1 + log_p) for log_p <= -1 - delta, continued by its tangent line above that point.
 

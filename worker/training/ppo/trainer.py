@@ -37,6 +37,7 @@ from worker.training.ppo.envs import (
 from worker.training.ppo.gae import compute_gae
 from worker.training.ppo.losses import (
     adapt_learning_rate,
+    annealed_learning_rate,
     clipped_policy_loss,
     diversity_loss,
     freeze,
@@ -164,6 +165,10 @@ def train_policy(
 
     for iteration in range(start_iteration, cfg.total_iterations + 1):
         t0 = time.perf_counter()
+        if cfg.anneal_lr:
+            lr = annealed_learning_rate(cfg.learning_rate, iteration, cfg.total_iterations)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
         episodes_finished = 0
         reward_terms: dict[str, list[float]] = {}
 
