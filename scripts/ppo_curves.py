@@ -1,7 +1,7 @@
 """`dexprefs train` runs side by side: one figure, and a markdown table (the plots and tables of docs/ppo.md).
 
     .venv/bin/python scripts/ppo_curves.py OUT.png TASK LABEL=RUN_DIR [LABEL=RUN_DIR ...] [--title T]
-        [--at 250000 500000] [--no-reference]
+        [--at 250000 500000] [--first 0.5 0.9] [--no-reference]
 
 The table has, per run and per `--at` budget, the training return and success (the last 100
 episodes at the first iteration that reaches the budget), the deterministic evaluation of the last
@@ -29,6 +29,9 @@ def main() -> None:
         "--no-reference", action="store_true", help="leave out Bi-DexHands' points (linear x axis)"
     )
     ap.add_argument("--at", type=float, nargs="+", default=[], help="env-step budgets for the table")
+    ap.add_argument(
+        "--first", type=float, nargs="+", default=[], help="eval success levels: env steps when first reached"
+    )
     args = ap.parse_args()
     runs = {}
     for spec in args.runs:
@@ -40,8 +43,8 @@ def main() -> None:
             ap.error(f"{folder}: no curve.csv rows")
         runs[label] = rows
     print(plot_curves(runs, args.task, args.png, title=args.title, reference=not args.no_reference))
-    if args.at:
-        print(markdown_table(runs, args.at))
+    if args.at or args.first:
+        print(markdown_table(runs, args.at, args.first))
 
 
 def _at(rows: list[dict[str, str]], budget: float) -> tuple[dict[str, str] | None, dict[str, str] | None]:
@@ -53,11 +56,20 @@ def _at(rows: list[dict[str, str]], budget: float) -> tuple[dict[str, str] | Non
     return reached, (evals[-1] if evals else None)
 
 
-def markdown_table(runs: dict[str, list[dict[str, str]]], budgets: list[float]) -> str:
+def first_reached(rows: list[dict[str, str]], level: float) -> str:
+    """Env steps (and training wall minutes) of the first checkpoint whose eval success >= level."""
+    for r in rows:
+        if r["eval_success_rate"] and float(r["eval_success_rate"]) >= level:
+            return f"{float(r['global_step']) / 1e6:.2f}M ({float(r['wall_s']) / 60:.0f} min)"
+    return "not yet"
+
+
+def markdown_table(runs: dict[str, list[dict[str, str]]], budgets: list[float], levels: list[float]) -> str:
     head = ["run"]
     for b in budgets:
         tag = f"{b / 1e6:g}M"
         head += [f"return {tag}", f"success {tag}", f"eval success {tag} (return)"]
+    head += [f"first eval success >= {level:g}" for level in levels]
     head += ["env steps", "wall", "env steps/s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
@@ -77,6 +89,7 @@ def markdown_table(runs: dict[str, list[dict[str, str]]], budgets: list[float]) 
                 if evaluated is None
                 else f"{float(evaluated['eval_success_rate']):.2f} ({float(evaluated['eval_return']):.1f})"
             )
+        cells += [first_reached(rows, level) for level in levels]
         last = rows[-1]
         wall = float(last["wall_s"])
         cells += [
