@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import secrets
 import time
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
+from functools import lru_cache
 
 import jwt
 from argon2 import PasswordHasher
@@ -20,6 +22,17 @@ TOKEN_ALGORITHM = "HS256"
 
 def hash_password(password: str) -> str:
     return _hasher.hash(password)
+
+
+@lru_cache(maxsize=1)
+def _unknown_user_hash() -> str:
+    """A hash of a random secret with the same argon2 parameters, checked when no account matches."""
+    return _hasher.hash(secrets.token_urlsafe(32))
+
+
+def verify_unknown_user(password: str) -> None:
+    """Spend the same argon2 work as a real check, so a login's time does not tell whether a name exists."""
+    verify_password(_unknown_user_hash(), password)
 
 
 def verify_password(password_hash: str, password: str) -> bool:

@@ -8,7 +8,7 @@ from sqlalchemy.orm import Session
 from server.db.models import Role, User
 from server.db.session import begin_write
 from server.repositories import users as users_repo
-from server.security import hash_password, verify_password
+from server.security import hash_password, verify_password, verify_unknown_user
 from server.services.errors import Conflict
 
 
@@ -36,6 +36,9 @@ def authenticate(session: Session, username: str, password: str) -> User | None:
     # End the read transaction first: argon2 is deliberately slow, and a pooled connection held
     # through it starves the other requests under a burst of logins.
     session.commit()
-    if user is None or not user.active or not verify_password(user.password_hash, password):
+    if user is None:
+        verify_unknown_user(password)
+        return None
+    if not verify_password(user.password_hash, password) or not user.active:
         return None
     return user

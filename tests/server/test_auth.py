@@ -76,3 +76,40 @@ def test_page_login_sets_a_session_cookie_that_the_api_accepts(client, make_user
     client.post("/logout")
     client.cookies.clear()
     assert client.get("/api/v1/users/me").status_code == 401
+
+
+def test_an_unknown_name_costs_the_same_argon2_check_as_a_wrong_password(client, make_user, monkeypatch):
+    import statistics
+    import time
+
+    from server import security
+
+    make_user("labeler", username="known-name")
+    checks: list[str] = []
+    real = security._hasher
+
+    class CountingHasher:
+        def hash(self, password: str) -> str:
+            return real.hash(password)
+
+        def verify(self, password_hash: str, password: str) -> bool:
+            checks.append(password_hash[:9])
+            return real.verify(password_hash, password)
+
+    monkeypatch.setattr(security, "_hasher", CountingHasher())
+
+    def login_seconds(name: str) -> float:
+        start = time.perf_counter()
+        response = client.post("/api/v1/auth/token", data={"username": name, "password": "wrong-password"})
+        assert response.status_code == 401
+        return time.perf_counter() - start
+
+    login_seconds("known-name")  # warm-up: builds the unknown-user hash once as well
+    login_seconds("no-such-name")
+    checks.clear()
+    known = [login_seconds("known-name") for _ in range(5)]
+    unknown = [login_seconds("no-such-name") for _ in range(5)]
+    # Every attempt ran exactly one argon2 verification with the same parameters ($argon2id).
+    assert checks == ["$argon2id"] * 10
+    # Loose timing bound, so a loaded CI machine cannot flake it: before, the unknown name was ~50x faster.
+    assert 0.5 < statistics.median(unknown) / statistics.median(known) < 2.0
