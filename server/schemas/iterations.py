@@ -9,7 +9,17 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+from server.schemas.training_configs import FinetuneOverrides, PPOOverrides, RMOverrides, checked_overrides
 
 TASK_NAMES = (
     "ShadowHand", "HandOver", "CatchUnderarm", "CatchOver2Underarm", "CatchAbreast",
@@ -18,16 +28,7 @@ TASK_NAMES = (
 """The tasks an iteration can train: ``sim.list_tasks()``, listed here because the API process
 never imports sim (``tests/server/test_iterations.py`` checks that the two agree)."""
 
-PPO_FIELDS = frozenset(
-    {
-        "num_envs", "total_iterations", "device", "rollout_steps", "gamma", "gae_lambda",
-        "bootstrap_truncated", "num_epochs", "num_minibatches", "clip_range", "clip_value_loss",
-        "value_loss_coef", "entropy_coef", "max_grad_norm", "normalize_advantages", "learning_rate",
-        "adaptive_lr", "anneal_lr", "desired_kl", "lr_min", "lr_max", "actor_hidden", "critic_hidden",
-        "init_noise_std", "obs_clip", "normalize_obs", "variant", "zeta", "xi", "diversity_delta",
-        "checkpoint_every", "eval_episodes", "eval_deterministic", "keep_success_threshold",
-    }
-)  # fmt: skip
+PPO_FIELDS = frozenset(PPOOverrides.model_fields) - {"preset", "env_steps"}
 """PPOConfig fields an iteration may override (``task`` and ``seed`` are set per policy)."""
 
 PPO_BUDGET_KEYS = frozenset({"preset", "env_steps"})
@@ -38,20 +39,13 @@ worker turns into ``total_iterations``."""
 PPO_PRESETS = ("paper", "cpu")
 """The preset names; ``tests/server/test_iterations.py`` checks them against the worker's."""
 
-RM_FIELDS = frozenset(
-    {
-        "window", "lr", "batch_size", "lr_step_size", "lr_gamma", "max_steps", "not_sure",
-        "val_fraction", "split_salt", "early_stopping", "eval_every", "patience", "min_delta",
-        "eval_batch_size", "progress_every", "checkpoint_every", "seed", "device", "ensemble_size",
-    }
-)  # fmt: skip
+RM_FIELDS = frozenset(RMOverrides.model_fields)
 """RMTrainConfig fields, plus ``ensemble_size``."""
 
-FINETUNE_FIELDS = frozenset(
-    {"variant", "alpha", "adaptive_c", "c_decay", "beta", "c5", "c6", "task_reward_scale"}
-)
+FINETUNE_FIELDS = frozenset(FinetuneOverrides.model_fields)
 """FinetuneRewardConfig fields."""
 
+TYPED = {"ppo": PPOOverrides, "finetune_ppo": PPOOverrides, "finetune": FinetuneOverrides, "rm": RMOverrides}
 ALLOWED = {
     "ppo": PPO_FIELDS | PPO_BUDGET_KEYS,
     "finetune_ppo": PPO_FIELDS | PPO_BUDGET_KEYS,
@@ -90,11 +84,11 @@ class IterationCreate(BaseModel):
     finetune: dict[str, Any] = Field(default_factory=dict)
     """FinetuneRewardConfig of a later iteration (variant, alpha, ...)."""
     rollouts_per_checkpoint: int = Field(default=5, ge=1, le=100)
-    collect_deterministic: bool = True
+    collect_deterministic: StrictBool = True
     """Roll out the policy's mean action (True) or sample from it, as in training (False)."""
     pairs_per_batch: int = Field(default=100, ge=1, le=100_000)
     """Pairs in the iteration's train batch, spread over the tasks."""
-    compare_with_parent: bool = False
+    compare_with_parent: StrictBool = False
     """A later iteration's train pairs may also pair a new trajectory with one of the parent
     iteration's (other policy, same task), so the RM learns how fine-tuning changed the motion."""
     labels_per_pair: int = Field(default=1, ge=1, le=50)
@@ -102,7 +96,7 @@ class IterationCreate(BaseModel):
     """RMTrainConfig of the iteration's reward model (plus ``ensemble_size``)."""
     parent_id: int | None = None
     """The iteration to continue; the latest done iteration when left out."""
-    from_scratch: bool = False
+    from_scratch: StrictBool = False
     """Train new policies from scratch even when a done iteration exists."""
     max_attempts: int = Field(default=3, ge=1, le=20)
     """Tries per job (a failure or a stopped heartbeat) before the iteration fails."""
@@ -136,6 +130,12 @@ class IterationCreate(BaseModel):
             if "total_iterations" in values:
                 raise ValueError(f"{name}: give env_steps or total_iterations, not both")
         return values
+
+    @field_validator("ppo", "finetune_ppo", "finetune", "rm")
+    @classmethod
+    def _typed(cls, values: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        name = info.field_name or ""
+        return checked_overrides(name, TYPED[name], values)
 
     @model_validator(mode="after")
     def _one_parent(self) -> IterationCreate:

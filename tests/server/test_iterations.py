@@ -24,6 +24,28 @@ def test_config_field_names_match_the_worker_dataclasses():
     assert names(FinetuneRewardConfig) == FINETUNE_FIELDS
 
 
+def test_every_worker_default_passes_the_typed_overrides():
+    from server.schemas.training_configs import (
+        FinetuneOverrides,
+        PPOOverrides,
+        RMOverrides,
+        checked_overrides,
+    )
+    from worker.training.finetune import FinetuneRewardConfig
+    from worker.training.ppo.config import PRESETS, PPOConfig, config_for_task
+    from worker.training.rm.trainer import RMTrainConfig
+
+    ppo = PPOConfig().to_dict()
+    del ppo["task"], ppo["seed"]
+    assert checked_overrides("ppo", PPOOverrides, ppo) == ppo
+    for preset in PRESETS:
+        cpu = config_for_task("HandOver", preset).to_dict()
+        del cpu["task"], cpu["seed"]
+        checked_overrides("ppo", PPOOverrides, cpu | {"preset": preset, "env_steps": 1000})
+    checked_overrides("finetune", FinetuneOverrides, dataclasses.asdict(FinetuneRewardConfig()))
+    checked_overrides("rm", RMOverrides, dataclasses.asdict(RMTrainConfig()) | {"ensemble_size": 3})
+
+
 def test_task_names_match_the_registry():
     import sim
     from server.schemas.iterations import TASK_NAMES
@@ -46,6 +68,18 @@ def test_bad_bodies_get_422_with_the_reason(client, admin):
         "rm: unknown field(s) steps": BODY | {"rm": {"steps": 3}},
         "ppo.preset: one of paper, cpu, got 'gpu'": BODY | {"ppo": {"preset": "gpu"}},
         "tasks: unknown task(s) 'NoSuchTask'": BODY | {"tasks": ["NoSuchTask"]},
+        "ppo.total_iterations: Input should be a valid integer": BODY | {"ppo": {"total_iterations": 1e15}},
+        "ppo.num_envs: Input should be less than or equal to 65536": BODY | {"ppo": {"num_envs": 10**9}},
+        "ppo.total_iterations: Input should be greater than or equal to 1": BODY
+        | {"ppo": {"total_iterations": -5}},
+        "ppo.learning_rate: Input should be a valid number": BODY | {"ppo": {"learning_rate": "abc"}},
+        "ppo.normalize_obs: Input should be a valid boolean": BODY | {"ppo": {"normalize_obs": 1}},
+        "ppo.actor_hidden.0: Input should be greater than or equal to 1": BODY
+        | {"ppo": {"actor_hidden": [0]}},
+        "finetune.variant: Input should be 'task', 'rm', 'kl_ablation' or 'reward_engineering'": BODY
+        | {"finetune": {"variant": "magic"}},
+        "rm.val_fraction: Input should be less than or equal to 0.9": BODY | {"rm": {"val_fraction": 2}},
+        "from_scratch": BODY | {"from_scratch": 0},
         "tasks: unknown task(s) ''": BODY | {"tasks": [""]},
         "tasks: unknown task(s) 'xxxxxxxx": BODY | {"tasks": ["x" * 10_000]},
         "ppo.env_steps: an integer from 1 to 1e10, got 0": BODY | {"ppo": {"env_steps": 0}},
@@ -57,6 +91,12 @@ def test_bad_bodies_get_422_with_the_reason(client, admin):
         response = client.post("/api/v1/iterations", headers=admin.headers, json=body)
         assert response.status_code == 422, body
         assert needle in response.text, response.text
+    raw = '{"tasks": ["HandOver"], "ppo": {"gamma": NaN}}'  # what a careless client's json.dumps sends
+    response = client.post(
+        "/api/v1/iterations", headers={**admin.headers, "Content-Type": "application/json"}, content=raw
+    )
+    assert response.status_code == 422 and "ppo.gamma: Input should be a finite number" in response.text
+    assert client.get("/api/v1/iterations", headers=admin.headers).json()["count"] == 0
 
 
 def test_only_admins_launch_or_read(client, make_user):
