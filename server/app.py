@@ -34,7 +34,7 @@ from server.api.routes import (
 from server.artifacts import ArtifactStore, UnsafePathError
 from server.config import Settings, get_settings
 from server.db.session import Database
-from server.services.errors import ServiceError
+from server.services.errors import ServiceError, Throttled
 
 FRONTEND_DIR = Path(__file__).resolve().parent.parent / "frontend"
 
@@ -93,7 +93,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(ServiceError)
     async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
-        return JSONResponse({"detail": exc.message}, status_code=exc.status_code)
+        headers = {"Retry-After": str(exc.retry_after)} if isinstance(exc, Throttled) else None
+        return JSONResponse({"detail": exc.message}, status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid_request(_request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -57,6 +57,18 @@ class Settings(BaseSettings):
     """How long a process remembers that a token's account is active, instead of reading it per
     request; 0 reads it every time. No route changes an account's role or deactivates it."""
 
+    login_failures_per_user: int = Field(default=10, ge=1, le=10_000)
+    """Wrong passwords for one username within ``login_window_seconds`` before it is locked."""
+
+    login_failures_per_ip: int = Field(default=50, ge=1, le=100_000)
+    """Failed logins from one client address within the window before the address is locked."""
+
+    login_window_seconds: int = Field(default=15 * 60, ge=1)
+    """The window failures are counted in."""
+
+    login_lockout_seconds: int = Field(default=15 * 60, ge=1)
+    """How long a locked username or address gets 429 (with ``Retry-After``), right password or not."""
+
     lease_seconds: int = Field(default=10 * 60, ge=5)
     """How long a labeler holds a pair before it goes back to the queue."""
 

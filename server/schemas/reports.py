@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from datetime import datetime
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -20,8 +22,16 @@ class LabelerQuality(BaseModel):
     """Share of this labeler's answers that match another labeler's answer on the same pair."""
 
 
+class LockedAccount(BaseModel):
+    username: str
+    locked_until: datetime
+    """Too many wrong passwords: logins are refused (429) until then."""
+
+
 class LabelQualityReport(BaseModel):
     labelers: list[LabelerQuality]
+    locked_accounts: list[LockedAccount] = []
+    """Accounts locked by the login throttle right now."""
     pairs_with_two_or_more_labels: int
     krippendorff_alpha: float | None
     """Nominal alpha over (a better, b better, not sure) on pairs with at least two labels."""

@@ -21,3 +21,13 @@ class Conflict(ServiceError):
 
 class Invalid(ServiceError):
     status_code = 422
+
+
+class Throttled(ServiceError):
+    """Too many failed logins: refused until ``retry_after`` seconds have passed."""
+
+    status_code = 429
+
+    def __init__(self, message: str, retry_after: int) -> None:
+        super().__init__(message)
+        self.retry_after = retry_after

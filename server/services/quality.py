@@ -9,9 +9,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from sqlalchemy.orm import Session
 
+from server.db.base import utcnow
 from server.db.models import Choice
 from server.repositories import labels as labels_repo
-from server.schemas.reports import LabelerQuality, LabelQualityReport
+from server.repositories import login_throttle as throttle_repo
+from server.schemas.reports import LabelerQuality, LabelQualityReport, LockedAccount
 
 A_BETTER, B_BETTER, NOT_SURE = 0, 1, 2
 
@@ -113,8 +115,12 @@ def label_quality(session: Session, iteration_id: int | None = None) -> LabelQua
         for labeler_id, t in sorted(tallies.items())
     ]
     multi = [[o for _, o in answers] for answers in by_pair.values() if len(answers) >= 2]
+    locked = throttle_repo.locked_usernames(session, utcnow())
     return LabelQualityReport(
         labelers=labelers,
+        locked_accounts=[
+            LockedAccount(username=name, locked_until=until) for name, until in sorted(locked.items())
+        ],
         pairs_with_two_or_more_labels=len(multi),
         krippendorff_alpha=krippendorff_alpha(multi),
     )

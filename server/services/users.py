@@ -1,15 +1,20 @@
 from __future__ import annotations
 
+import math
+from datetime import timedelta
 from typing import Any
 
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from server.config import Settings
+from server.db.base import utcnow
 from server.db.models import Role, User
 from server.db.session import begin_write
+from server.repositories import login_throttle as throttle_repo
 from server.repositories import users as users_repo
 from server.security import hash_password, verify_password, verify_unknown_user
-from server.services.errors import Conflict
+from server.services.errors import Conflict, Throttled
 
 
 def create_user(
@@ -28,6 +33,39 @@ def create_user(
     except IntegrityError:
         session.rollback()
         raise Conflict(f"user {username!r} already exists") from None
+    return user
+
+
+def login(
+    session: Session, settings: Settings, username: str, password: str, client_ip: str | None
+) -> User | None:
+    """``authenticate`` behind per-username and per-address limits on failed attempts.
+
+    A locked username or address raises Throttled (429 with Retry-After) before any password is
+    checked; each failure counts against both keys, and the key that reaches its limit is locked
+    for ``login_lockout_seconds``. A success clears the username's count, not the address's.
+    """
+    now = utcnow()
+    user_key = f"user:{username[:150]}"
+    keys = [user_key] + ([f"ip:{client_ip[:150]}"] if client_ip else [])
+    until = throttle_repo.locked_until(session, keys, now)
+    session.commit()
+    if until is not None:
+        seconds = max(1, math.ceil((until - now).total_seconds()))
+        raise Throttled(f"too many failed logins; try again in {seconds} s", retry_after=seconds)
+    user = authenticate(session, username, password)
+    begin_write(session)
+    if user is not None:
+        throttle_repo.clear(session, user_key)
+    else:
+        window = timedelta(seconds=settings.login_window_seconds)
+        limits = {user_key: settings.login_failures_per_user}
+        if client_ip:
+            limits[f"ip:{client_ip[:150]}"] = settings.login_failures_per_ip
+        for key, limit in limits.items():
+            if throttle_repo.record_failure(session, key, now, window) >= limit:
+                throttle_repo.lock(session, key, now + timedelta(seconds=settings.login_lockout_seconds), now)
+    session.commit()
     return user
 
 

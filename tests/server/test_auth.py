@@ -113,3 +113,46 @@ def test_an_unknown_name_costs_the_same_argon2_check_as_a_wrong_password(client,
     assert checks == ["$argon2id"] * 10
     # Loose timing bound, so a loaded CI machine cannot flake it: before, the unknown name was ~50x faster.
     assert 0.5 < statistics.median(unknown) / statistics.median(known) < 2.0
+
+
+def test_ten_wrong_passwords_lock_the_name_with_429_and_retry_after(client, make_user, app):
+    import time
+
+    app.state.settings.login_lockout_seconds = 2
+    account = make_user("labeler", username="target")
+    other = make_user("labeler", username="bystander")
+
+    def attempt(name: str, password: str):
+        return client.post("/api/v1/auth/token", data={"username": name, "password": password})
+
+    assert [attempt("target", f"wrong-{i}").status_code for i in range(10)] == [401] * 10
+    locked = attempt("target", account.password)  # the right password too, while locked
+    assert locked.status_code == 429 and 1 <= int(locked.headers["Retry-After"]) <= 2
+    assert "too many failed logins" in locked.json()["detail"]
+    assert attempt("bystander", other.password).status_code == 200  # other names are not affected
+    admin = make_user("admin")
+    report = client.get("/api/v1/reports/labelers", headers=admin.headers).json()
+    assert [a["username"] for a in report["locked_accounts"]] == ["target"]
+    assert (
+        "Locked after too many wrong passwords" in client.get("/admin/labelers", headers=admin.headers).text
+    )
+    page = client.post(
+        "/login", data={"username": "target", "password": account.password}, follow_redirects=False
+    )
+    assert page.status_code == 429 and "Too many failed logins" in page.text
+    time.sleep(2.1)
+    assert attempt("target", account.password).status_code == 200  # the lockout ends
+
+
+def test_a_success_clears_the_names_count_and_an_address_has_its_own_limit(client, make_user, app):
+    account = make_user("labeler", username="typo-prone")
+    for _ in range(2):
+        for i in range(9):
+            client.post("/api/v1/auth/token", data={"username": "typo-prone", "password": f"oops-{i}"})
+        ok = client.post("/api/v1/auth/token", data={"username": "typo-prone", "password": account.password})
+        assert ok.status_code == 200  # 9 + success + 9: never 10 in a row
+    app.state.settings.login_failures_per_ip = 22  # 18 failures so far from this test client
+    for name in ("ghost-1", "ghost-2", "ghost-3", "ghost-4"):
+        client.post("/api/v1/auth/token", data={"username": name, "password": "whatever-1"})
+    refused = client.post("/api/v1/auth/token", data={"username": "typo-prone", "password": account.password})
+    assert refused.status_code == 429 and "Retry-After" in refused.headers

@@ -19,10 +19,10 @@ from server.schemas.iterations import PHASES
 from server.security import create_access_token
 from server.services import dashboard
 from server.services import iterations as iterations_service
-from server.services.errors import NotFound
+from server.services.errors import NotFound, Throttled
 from server.services.quality import label_quality
 from server.services.reports import iteration_report
-from server.services.users import authenticate
+from server.services.users import login
 
 TEMPLATES = Jinja2Templates(directory=Path(__file__).resolve().parents[3] / "frontend" / "templates")
 
@@ -50,7 +50,16 @@ def login_submit(
     password: Annotated[str, Form()],
     next: Annotated[str, Form()] = "/label",
 ):
-    user = authenticate(session, username, password)
+    try:
+        user = login(session, settings, username, password, request.client.host if request.client else None)
+    except Throttled as exc:
+        return TEMPLATES.TemplateResponse(
+            request,
+            "login.html",
+            {"error": f"Too many failed logins. Try again in {exc.retry_after} s.", "next": _safe_next(next)},
+            status_code=status.HTTP_429_TOO_MANY_REQUESTS,
+            headers={"Retry-After": str(exc.retry_after)},
+        )
     if user is None:
         return TEMPLATES.TemplateResponse(
             request,
