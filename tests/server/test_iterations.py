@@ -223,4 +223,4 @@ def test_the_competent_originals_config_is_a_valid_iteration():
         >= body.ppo["env_steps"]
         > (ppo.total_iterations - 1) * ppo.batch_size
     )
-    assert ppo.keep_success_threshold == 0.9
+    assert ppo.keep_success_threshold == 0.8 and ppo.anneal_lr
