@@ -69,6 +69,9 @@ def train(
 ) -> None:
     """Train one policy on TASK for ENV_STEPS env steps; rerun the same command to resume after a kill.
 
+    `--out DIR` alone continues a run as it was started; `--env-steps` then extends its budget and
+    `--set` adds overrides (e.g. anneal_lr=true) on top of the run's own.
+
     Writes OUT/curve.csv (one row per iteration: training return and success over the last 100
     episodes, deterministic eval at each checkpoint) and OUT/curve.png (with Bi-DexHands' PPO
     return for HandOver and CatchUnderarm on the same axes).
@@ -86,7 +89,7 @@ def train(
         saved_args = json.loads(run_file.read_text())
         task, preset, seed = saved_args["task"], saved_args["preset"], saved_args["seed"]
         env_steps = env_steps or saved_args["env_steps"]
-        set_ = set_ or saved_args["set"]
+        set_ = [*saved_args["set"], *(set_ or [])]  # a new --set adds to the run's, and wins per key
         eval_every, eval_episodes = saved_args["eval_every"], saved_args["eval_episodes"]
     if task is None:
         raise _fail("--task is required (or --out of an existing run to resume it)")

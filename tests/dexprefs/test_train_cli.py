@@ -65,6 +65,12 @@ def test_train_writes_its_curve_and_resumes_where_it_stopped(cli, tmp_path):
     walls = [float(r["wall_s"]) for r in rows]
     assert walls == sorted(walls)  # training time adds up across the resume
 
+    # A later --set adds to the run's own overrides instead of replacing them.
+    annealed = cli("--out", str(out), "--env-steps", "768", "--set", "anneal_lr=true")
+    assert annealed.exit_code == 0, annealed.output
+    config = json.loads((out / "checkpoints" / "iter_000006" / "config.json").read_text())
+    assert (config["anneal_lr"], config["actor_hidden"], config["num_envs"]) == (True, [32], 16)
+
 
 def test_curve_writer_drops_rows_a_resume_will_redo(tmp_path):
     curve = CurveWriter(tmp_path / "curve.csv")
