@@ -30,20 +30,17 @@ ROOT = Path(__file__).resolve().parent.parent
 PG_URL = os.environ.get("DEXPREFS_TEST_DATABASE_URL")
 BROKER_URL = os.environ.get("DEXPREFS_TEST_BROKER_URL", "memory://")
 TEST_SECRET = "test-secret-" + "s" * 40
-TABLES_IN_DELETE_ORDER = (
-    "label",
-    "lease",
-    "pair",
-    "batch",
-    "training_metric",
-    "trajectory",
-    "checkpoint",
-    "reward_model",
-    "job",
-    "policy",
-    "iteration",
-    "user_account",
-)
+
+
+def model_tables() -> list[str]:
+    """Every table of the models, children first: what a PostgreSQL test truncates afterwards
+    (taken from the metadata, so a new table cannot be left holding one test's rows)."""
+    import server.db.models  # noqa: F401  (registers the tables)
+    from server.db.base import Base
+
+    return [table.name for table in reversed(Base.metadata.sorted_tables)]
+
+
 # A few bytes with a valid MP4 header: enough for upload validation and range requests.
 FAKE_MP4 = b"\x00\x00\x00\x18ftypisom\x00\x00\x02\x00isomiso2" + bytes(range(256)) * 8
 
@@ -82,7 +79,7 @@ def database_url(_migrated: str, tmp_path: Path) -> Iterator[str]:
         yield _migrated
         engine = create_engine(_migrated)
         with engine.begin() as connection:
-            connection.execute(text(f"TRUNCATE {', '.join(TABLES_IN_DELETE_ORDER)} RESTART IDENTITY CASCADE"))
+            connection.execute(text(f"TRUNCATE {', '.join(model_tables())} RESTART IDENTITY CASCADE"))
         engine.dispose()
     else:
         path = tmp_path / "dexprefs.sqlite"
