@@ -19,7 +19,13 @@ from pydantic import (
     model_validator,
 )
 
-from server.schemas.training_configs import FinetuneOverrides, PPOOverrides, RMOverrides, checked_overrides
+from server.schemas.training_configs import (
+    PRESET_NAMES,
+    FinetuneOverrides,
+    PPOOverrides,
+    RMOverrides,
+    checked_overrides,
+)
 
 TASK_NAMES = (
     "ShadowHand", "HandOver", "CatchUnderarm", "CatchOver2Underarm", "CatchAbreast",
@@ -28,15 +34,15 @@ TASK_NAMES = (
 """The tasks an iteration can train: ``sim.list_tasks()``, listed here because the API process
 never imports sim (``tests/server/test_iterations.py`` checks that the two agree)."""
 
-PPO_FIELDS = frozenset(PPOOverrides.model_fields) - {"preset", "env_steps"}
-"""PPOConfig fields an iteration may override (``task`` and ``seed`` are set per policy)."""
-
 PPO_BUDGET_KEYS = frozenset({"preset", "env_steps"})
 """Keys of a ``ppo`` / ``finetune_ppo`` config that are not PPOConfig fields: the named preset the
 fields start from (``worker.training.ppo.config.PRESETS``) and a budget in env steps, which the
 worker turns into ``total_iterations``."""
 
-PPO_PRESETS = ("paper", "cpu")
+PPO_FIELDS = frozenset(PPOOverrides.model_fields) - PPO_BUDGET_KEYS
+"""PPOConfig fields an iteration may override (``task`` and ``seed`` are set per policy)."""
+
+PPO_PRESETS = PRESET_NAMES
 """The preset names; ``tests/server/test_iterations.py`` checks them against the worker's."""
 
 RM_FIELDS = frozenset(RMOverrides.model_fields)
@@ -119,16 +125,9 @@ class IterationCreate(BaseModel):
 
     @field_validator("ppo", "finetune_ppo")
     @classmethod
-    def _ppo_budget(cls, values: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
-        name = info.field_name
-        if "preset" in values and values["preset"] not in PPO_PRESETS:
-            raise ValueError(f"{name}.preset: one of {', '.join(PPO_PRESETS)}, got {values['preset']!r}")
-        if "env_steps" in values:
-            steps = values["env_steps"]
-            if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= 10**10:
-                raise ValueError(f"{name}.env_steps: an integer from 1 to 1e10, got {steps!r}")
-            if "total_iterations" in values:
-                raise ValueError(f"{name}: give env_steps or total_iterations, not both")
+    def _one_budget(cls, values: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        if "env_steps" in values and "total_iterations" in values:
+            raise ValueError(f"{info.field_name}: give env_steps or total_iterations, not both")
         return values
 
     @field_validator("ppo", "finetune_ppo", "finetune", "rm")

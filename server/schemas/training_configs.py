@@ -8,7 +8,7 @@ passes. A value outside these ranges would only fail later inside a worker, or t
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError
 
@@ -18,6 +18,10 @@ Hidden = Annotated[list[Annotated[int, Field(ge=1, le=8192)]], Field(min_length=
 Device = Annotated[str, Field(pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")]
 
 
+Preset = Literal["paper", "cpu"]
+"""``worker.training.ppo.config.PRESETS`` by name (a test keeps the two equal)."""
+
+
 class _Overrides(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
@@ -25,7 +29,7 @@ class _Overrides(BaseModel):
 class PPOOverrides(_Overrides):
     """``PPOConfig`` fields (less ``task`` and ``seed``), plus the preset and an env-step budget."""
 
-    preset: Literal["paper", "cpu"] | None = None
+    preset: Preset | None = None
     env_steps: Annotated[int, Field(ge=1, le=10**10)] | None = None
     num_envs: Annotated[int, Field(ge=1, le=65_536)] | None = None
     total_iterations: Annotated[int, Field(ge=1, le=10_000_000)] | None = None
@@ -110,3 +114,6 @@ def checked_overrides(name: str, model: type[_Overrides], values: dict[str, Any]
         where = ".".join(str(part) for part in first["loc"])
         raise ValueError(f"{name}.{where}: {first['msg']}") from None
     return values
+
+
+PRESET_NAMES: tuple[str, ...] = get_args(Preset)

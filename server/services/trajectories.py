@@ -66,9 +66,8 @@ def validate_arrays(data: bytes, max_uncompressed_bytes: int = DEFAULT_MAX_NPZ_B
     except (ValueError, OSError, zipfile.BadZipFile, EOFError, AttributeError, KeyError) as exc:
         raise Invalid(f"arrays: not a readable .npz file ({exc.__class__.__name__})") from None
     for name, value in arrays.items():
-        if not isinstance(
-            value, np.ndarray
-        ):  # numpy hands back raw bytes for a member without the .npy header
+        # numpy hands back raw bytes for a member without the .npy header
+        if not isinstance(value, np.ndarray):
             raise Invalid(f"arrays: member {name[:80]!r} is not a readable .npy array")
 
     for name in ("joint_pos", "actions"):

@@ -47,8 +47,10 @@ def login(
     """
     now = utcnow()
     user_key = f"user:{username[:150]}"
-    keys = [user_key] + ([f"ip:{client_ip[:150]}"] if client_ip else [])
-    until = throttle_repo.locked_until(session, keys, now)
+    limits = {user_key: settings.login_failures_per_user}
+    if client_ip:
+        limits[f"ip:{client_ip[:150]}"] = settings.login_failures_per_ip
+    until = throttle_repo.locked_until(session, list(limits), now)
     session.commit()
     if until is not None:
         seconds = max(1, math.ceil((until - now).total_seconds()))
@@ -59,9 +61,6 @@ def login(
         throttle_repo.clear(session, user_key)
     else:
         window = timedelta(seconds=settings.login_window_seconds)
-        limits = {user_key: settings.login_failures_per_user}
-        if client_ip:
-            limits[f"ip:{client_ip[:150]}"] = settings.login_failures_per_ip
         for key, limit in limits.items():
             if throttle_repo.record_failure(session, key, now, window) >= limit:
                 throttle_repo.lock(session, key, now + timedelta(seconds=settings.login_lockout_seconds), now)

@@ -66,7 +66,7 @@ def test_bad_bodies_get_422_with_the_reason(client, admin):
         "each task at most once": BODY | {"tasks": ["HandOver", "HandOver"]},
         "Extra inputs are not permitted": BODY | {"rollouts": 3},
         "rm: unknown field(s) steps": BODY | {"rm": {"steps": 3}},
-        "ppo.preset: one of paper, cpu, got 'gpu'": BODY | {"ppo": {"preset": "gpu"}},
+        "ppo.preset: Input should be 'paper' or 'cpu'": BODY | {"ppo": {"preset": "gpu"}},
         "tasks: unknown task(s) 'NoSuchTask'": BODY | {"tasks": ["NoSuchTask"]},
         "ppo.total_iterations: Input should be a valid integer": BODY | {"ppo": {"total_iterations": 1e15}},
         "ppo.num_envs: Input should be less than or equal to 65536": BODY | {"ppo": {"num_envs": 10**9}},
@@ -82,8 +82,8 @@ def test_bad_bodies_get_422_with_the_reason(client, admin):
         "from_scratch": BODY | {"from_scratch": 0},
         "tasks: unknown task(s) ''": BODY | {"tasks": [""]},
         "tasks: unknown task(s) 'xxxxxxxx": BODY | {"tasks": ["x" * 10_000]},
-        "ppo.env_steps: an integer from 1 to 1e10, got 0": BODY | {"ppo": {"env_steps": 0}},
-        "ppo.env_steps: an integer from 1 to 1e10, got 'many'": BODY | {"ppo": {"env_steps": "many"}},
+        "ppo.env_steps: Input should be greater than or equal to 1": BODY | {"ppo": {"env_steps": 0}},
+        "ppo.env_steps: Input should be a valid integer": BODY | {"ppo": {"env_steps": "many"}},
         "finetune_ppo: give env_steps or total_iterations, not both": BODY
         | {"finetune_ppo": {"env_steps": 512, "total_iterations": 2}},
     }

@@ -181,10 +181,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 """Named starting points under the task overrides. `paper`: the dataclass defaults (Bi-DexHands'
-PPO, built for 2048 GPU envs). `cpu`: what learns fastest per env step and per second at 64 envs on
-2 cores; every value is an ablation in docs/ppo.md."""
-
-Preset = Literal["paper", "cpu"]
+PPO, built for 2048 GPU envs). `cpu`: for 64 envs on 2 cores. Its fixed lr and 2 epochs won the
+HandOver ablations of docs/ppo.md; the small nets and obs normalisation are carried over from the
+first fixed-lr run and were not ablated."""
 
 
 def iterations_for_env_steps(env_steps: int, num_envs: int, rollout_steps: int) -> int:
