@@ -185,14 +185,15 @@ def up(
 
 
 def _ensure_admin(settings) -> str:  # type: ignore[no-untyped-def]
-    """On first start, an ``admin`` account with a random password kept in ``var/``."""
+    """On first start, an ``admin`` account with a random password kept in the data directory
+    (``DEXPREFS_DATA_DIR``, ``var/`` by default)."""
     from sqlalchemy import func, select
 
     from server.db.models import Role, User
     from server.db.session import Database
     from server.services.users import create_user
 
-    note_file = settings.artifacts_dir.parent / "initial-admin-password"
+    note_file = settings.data_dir / "initial-admin-password"
     database = Database(settings)
     try:
         with database.session() as session:
@@ -213,7 +214,7 @@ def _ensure_admin(settings) -> str:  # type: ignore[no-untyped-def]
 
 
 def _run_demo_once(settings) -> None:  # type: ignore[no-untyped-def]
-    marker = settings.artifacts_dir.parent / "demo-done"
+    marker = settings.data_dir / "demo-done"
     if marker.exists():
         return
     from dexprefs import demo as demo_module
@@ -378,7 +379,8 @@ def simulate(
     """Run N iterations with synthetic teachers and evaluation after each; write a report folder.
 
     Without --server it migrates the configured database, starts the API and the workers on it,
-    and makes its own admin and teacher accounts (passwords kept in var/simulate-accounts.json).
+    and makes its own admin and teacher accounts (passwords kept in simulate-accounts.json in the
+    data directory).
     With --server the admin password comes from DEXPREFS_ADMIN_PASSWORD and the teachers'
     from DEXPREFS_TEACHER_PASSWORD.
     """
@@ -432,7 +434,7 @@ def simulate(
 
 
 def _simulation_accounts(settings) -> tuple[str, str, str]:  # type: ignore[no-untyped-def]
-    """An admin for the simulation and the teachers' password, kept beside the database."""
+    """An admin for the simulation and the teachers' password, kept in the data directory."""
     import json
 
     from sqlalchemy import select
@@ -442,7 +444,7 @@ def _simulation_accounts(settings) -> tuple[str, str, str]:  # type: ignore[no-u
     from server.security import hash_password
     from server.services.users import create_user
 
-    note = settings.artifacts_dir.parent / "simulate-accounts.json"
+    note = settings.data_dir / "simulate-accounts.json"
     accounts = json.loads(note.read_text()) if note.exists() else {}
     accounts.setdefault("admin_password", secrets.token_urlsafe(12))
     accounts.setdefault("teacher_password", secrets.token_urlsafe(12))

@@ -1,7 +1,8 @@
 """Settings shared by the API process, the workers and the CLI.
 
 Every value can be set in the environment with the prefix ``DEXPREFS_`` (``DEXPREFS_DATABASE_URL``)
-or in a ``.env`` file in the working directory.
+or in a ``.env`` file in the working directory. The default file paths (database, broker, result
+backend, artifacts, development secret) lie in ``data_dir``, made absolute when the settings load.
 """
 
 from __future__ import annotations
@@ -9,15 +10,32 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 PLACEHOLDER_SECRET = "change-me"
-VAR_DIR = Path("var")
+DEFAULT_DATA_DIR = Path("var")
+DATA_DIR_DEFAULTS = ("database_url", "broker_url", "result_backend", "artifacts_dir")
+"""Settings whose default lies in ``data_dir``; an explicit value is used as given."""
+
+
+def _in_data_dir(template: str) -> Callable[[dict[str, Any]], str]:
+    """A default factory: ``template`` with ``{dir}`` replaced by the (already absolute) data_dir."""
+
+    def build(data: dict[str, Any]) -> str:
+        # data_dir is declared first, so pydantic has validated it before these factories run
+        return template.format(dir=data.get("data_dir", DEFAULT_DATA_DIR.resolve()))
+
+    return build
+
+
+def _artifacts_in_data_dir(data: dict[str, Any]) -> Path:
+    return Path(data.get("data_dir", DEFAULT_DATA_DIR.resolve())) / "artifacts"
 
 
 class Settings(BaseSettings):
@@ -26,8 +44,14 @@ class Settings(BaseSettings):
     environment: Literal["development", "test", "production"] = "development"
     """`production` refuses the placeholder secret key."""
 
-    database_url: str = f"sqlite:///{VAR_DIR / 'dexprefs.db'}"
-    """SQLAlchemy URL: a SQLite file by default, ``postgresql+psycopg://...`` in production."""
+    data_dir: Path = Field(default=DEFAULT_DATA_DIR, validate_default=True)
+    """Where the default files live (``dexprefs.db``, ``broker.db``, ``results.db``, ``artifacts/``,
+    ``secret_key``, ``initial-admin-password``); a relative path is resolved against the working
+    directory once, when the settings load, and the folder is created when a default uses it."""
+
+    database_url: str = Field(default_factory=_in_data_dir("sqlite:///{dir}/dexprefs.db"))
+    """SQLAlchemy URL: a SQLite file in ``data_dir`` by default, ``postgresql+psycopg://...`` in
+    production."""
 
     database_pool_size: int = Field(default=20, ge=1, le=500)
     """Pooled connections per process (SQLite: twice this, as its connections are cheap), and as
@@ -36,16 +60,17 @@ class Settings(BaseSettings):
     database_pool_timeout: float = Field(default=30.0, gt=0)
     """Seconds a request waits for a pooled connection before it fails with 500."""
 
-    broker_url: str = f"sqla+sqlite:///{VAR_DIR / 'broker.db'}"
-    """Celery broker. kombu's SQLAlchemy transport on a SQLite file needs no server (it polls once a
+    broker_url: str = Field(default_factory=_in_data_dir("sqla+sqlite:///{dir}/broker.db"))
+    """Celery broker. kombu's SQLAlchemy transport on a SQLite file in ``data_dir`` needs no server (it polls once a
     second and never redelivers a message whose worker was killed: durability comes from job rows);
     a ``redis://`` URL in production."""
 
-    result_backend: str = f"db+sqlite:///{VAR_DIR / 'results.db'}"
-    """Celery result backend (only used for ad-hoc results; progress lives in job rows)."""
+    result_backend: str = Field(default_factory=_in_data_dir("db+sqlite:///{dir}/results.db"))
+    """Celery result backend (only used for ad-hoc results; progress lives in job rows); a SQLite
+    file in ``data_dir`` by default."""
 
-    artifacts_dir: Path = VAR_DIR / "artifacts"
-    """Trajectories (.npz), videos, checkpoints and reward models."""
+    artifacts_dir: Path = Field(default_factory=_artifacts_in_data_dir)
+    """Trajectories (.npz), videos, checkpoints and reward models; ``data_dir/artifacts`` by default."""
 
     secret_key: str = PLACEHOLDER_SECRET
     """Signs access tokens, session cookies and media URLs."""
@@ -113,6 +138,21 @@ class Settings(BaseSettings):
     """SQLite fsync policy in WAL mode. NORMAL never loses a commit when a process dies (what the
     kill test checks); FULL also survives a power cut at the cost of one fsync per commit."""
 
+    @field_validator("data_dir")
+    @classmethod
+    def _absolute_data_dir(cls, folder: Path) -> Path:
+        # Resolved once here, so a process that changes directory later (or a worker started
+        # elsewhere with the same DEXPREFS_DATA_DIR) still opens the same files.
+        return folder.expanduser().resolve()
+
+    @model_validator(mode="after")
+    def _create_data_dir(self) -> Settings:
+        # SQLite and kombu's SQLAlchemy transport cannot open a file in a missing folder
+        # ("unable to open database file", first seen when an iteration's message was sent).
+        if any(name not in self.model_fields_set for name in DATA_DIR_DEFAULTS):
+            self.data_dir.mkdir(parents=True, exist_ok=True)
+        return self
+
     @model_validator(mode="after")
     def _refuse_placeholder_secret(self) -> Settings:
         if self.secret_key != PLACEHOLDER_SECRET:
@@ -122,7 +162,7 @@ class Settings(BaseSettings):
                 "DEXPREFS_SECRET_KEY is the placeholder; set a long random value in production "
                 "(python -c 'import secrets; print(secrets.token_urlsafe(48))')"
             )
-        self.secret_key = _development_secret(self.artifacts_dir.parent)
+        self.secret_key = _development_secret(self.data_dir)
         return self
 
     @property
@@ -131,8 +171,8 @@ class Settings(BaseSettings):
 
 
 def _development_secret(folder: Path) -> str:
-    """A random key kept in ``var/secret_key``, shared by the API and the workers of one checkout,
-    so that development never signs with a guessable placeholder."""
+    """A random key kept in ``folder/secret_key`` (the data directory), shared by the API and the
+    workers that use it, so that development never signs with a guessable placeholder."""
     path = folder / "secret_key"
     if not path.exists():
         folder.mkdir(parents=True, exist_ok=True)

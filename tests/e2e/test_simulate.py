@@ -57,6 +57,7 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
     teacher = f"name=oracle,criterion={CRITERION}"
     config.write_text(json.dumps({"iterations": 2, "teachers": [teacher], "iteration": TINY}))
     env = {k: v for k, v in os.environ.items() if not k.startswith("DEXPREFS_")} | {
+        "DEXPREFS_DATA_DIR": str(tmp_path / "data"),  # the simulation's accounts file
         "DEXPREFS_DATABASE_URL": f"sqlite:///{tmp_path / 'dexprefs.sqlite'}",
         "DEXPREFS_BROKER_URL": f"sqla+sqlite:///{tmp_path / 'broker.sqlite'}",
         "DEXPREFS_RESULT_BACKEND": f"db+sqlite:///{tmp_path / 'results.sqlite'}",
