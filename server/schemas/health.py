@@ -10,5 +10,8 @@ class ComponentHealth(BaseModel):
 
 class Health(BaseModel):
     ok: bool
+    """True when every component below is."""
     database: ComponentHealth
     broker: ComponentHealth
+    result_backend: ComponentHealth
+    """The Celery result backend (``DEXPREFS_RESULT_BACKEND``)."""

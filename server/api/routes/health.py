@@ -4,7 +4,7 @@ from fastapi import APIRouter, Response, status
 from sqlalchemy import text
 
 from server.api.deps import DatabaseDep, SettingsDep
-from server.broker import broker_status
+from server.broker import broker_status, result_backend_status
 from server.schemas.health import ComponentHealth, Health
 
 router = APIRouter(tags=["health"])
@@ -12,7 +12,7 @@ router = APIRouter(tags=["health"])
 
 @router.get("/healthz", response_model=Health)
 def healthz(db: DatabaseDep, settings: SettingsDep, response: Response):
-    """Database and broker reachability; 503 when either is down."""
+    """Database, broker and result-backend reachability; 503 when any of them is down."""
     try:
         with db.engine.connect() as connection:
             connection.execute(text("SELECT 1"))
@@ -21,10 +21,12 @@ def healthz(db: DatabaseDep, settings: SettingsDep, response: Response):
     except Exception as exc:  # noqa: BLE001  (any failure is reported, not raised)
         database = ComponentHealth(ok=False, detail=f"{exc.__class__.__name__}: {exc}"[:300])
     broker_ok, broker_detail = broker_status(settings.broker_url)
+    results_ok, results_detail = result_backend_status(settings.result_backend)
     health = Health(
-        ok=database.ok and broker_ok,
+        ok=database.ok and broker_ok and results_ok,
         database=database,
         broker=ComponentHealth(ok=broker_ok, detail=broker_detail),
+        result_backend=ComponentHealth(ok=results_ok, detail=results_detail),
     )
     if not health.ok:
         response.status_code = status.HTTP_503_SERVICE_UNAVAILABLE
