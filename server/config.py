@@ -118,6 +118,32 @@ class Settings(BaseSettings):
     max_npz_uncompressed_mb: int = Field(default=1024, ge=1)
     """Largest total size the arrays of an uploaded ``.npz`` may unpack to."""
 
+    # Upper bounds of an iteration's training configs (server/schemas/training_configs.py): the
+    # sane ceilings of today, kept here so that an admin with a bigger machine can raise them.
+    max_env_steps: int = Field(default=10**10, ge=1)
+    """Largest ``ppo.env_steps`` / ``finetune_ppo.env_steps`` budget of an iteration."""
+
+    max_total_iterations: int = Field(default=10_000_000, ge=1)
+    """Largest ``total_iterations`` (PPO updates) of an iteration's ``ppo`` / ``finetune_ppo``."""
+
+    max_num_envs: int = Field(default=65_536, ge=1)
+    """Largest ``num_envs`` (parallel simulations per policy) of ``ppo`` / ``finetune_ppo``."""
+
+    max_rollout_steps: int = Field(default=1000, ge=1)
+    """Largest ``rollout_steps`` (steps per env per PPO update) of ``ppo`` / ``finetune_ppo``."""
+
+    max_eval_episodes: int = Field(default=4096, ge=0)
+    """Largest ``eval_episodes`` of ``ppo`` / ``finetune_ppo``."""
+
+    max_rm_steps: int = Field(default=100_000_000, ge=1)
+    """Largest ``rm.max_steps`` (reward-model gradient steps)."""
+
+    max_rm_batch_size: int = Field(default=1_000_000, ge=1)
+    """Largest ``rm.batch_size``."""
+
+    max_rm_ensemble_size: int = Field(default=32, ge=1)
+    """Largest ``rm.ensemble_size`` (reward models trained per iteration)."""
+
     demo_seeds_per_task: int = Field(default=6, ge=2, le=50)
     """Scripted rollouts per task that ``dexprefs demo`` (first ``make run``) renders."""
 

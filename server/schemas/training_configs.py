@@ -4,13 +4,21 @@ The worker's dataclasses (``PPOConfig``, ``FinetuneRewardConfig``, ``RMTrainConf
 defaults; the API process never imports them, so the fields an admin may set are typed here and
 ``tests/server/test_iterations.py`` checks that the names agree and that every worker default
 passes. A value outside these ranges would only fail later inside a worker, or train for years.
+
+The upper bounds of the budgets and sizes in `SETTING_BOUNDS` are settings
+(``DEXPREFS_MAX_NUM_ENVS``, ...), so the models give those fields only their type and lower bound
+and `setting_bound_problem` checks them against the settings the server runs with.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, get_args
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError
+
+if TYPE_CHECKING:
+    from server.config import Settings
 
 Positive = Annotated[float, Field(gt=0)]
 Fraction = Annotated[float, Field(ge=0, le=1)]
@@ -30,11 +38,11 @@ class PPOOverrides(_Overrides):
     """``PPOConfig`` fields (less ``task`` and ``seed``), plus the preset and an env-step budget."""
 
     preset: Preset | None = None
-    env_steps: Annotated[int, Field(ge=1, le=10**10)] | None = None
-    num_envs: Annotated[int, Field(ge=1, le=65_536)] | None = None
-    total_iterations: Annotated[int, Field(ge=1, le=10_000_000)] | None = None
+    env_steps: Annotated[int, Field(ge=1)] | None = None
+    num_envs: Annotated[int, Field(ge=1)] | None = None
+    total_iterations: Annotated[int, Field(ge=1)] | None = None
     device: Device | None = None
-    rollout_steps: Annotated[int, Field(ge=1, le=1000)] | None = None
+    rollout_steps: Annotated[int, Field(ge=1)] | None = None
     gamma: Annotated[float, Field(gt=0, le=1)] | None = None
     gae_lambda: Fraction | None = None
     bootstrap_truncated: StrictBool | None = None
@@ -62,7 +70,7 @@ class PPOOverrides(_Overrides):
     xi: Annotated[float, Field(ge=0, le=100)] | None = None
     diversity_delta: Annotated[float, Field(gt=0, le=100)] | None = None
     checkpoint_every: Annotated[int, Field(ge=1, le=10_000_000)] | None = None
-    eval_episodes: Annotated[int, Field(ge=0, le=4096)] | None = None
+    eval_episodes: Annotated[int, Field(ge=0)] | None = None
     eval_deterministic: StrictBool | None = None
     keep_success_threshold: Fraction | None = None
 
@@ -85,10 +93,10 @@ class RMOverrides(_Overrides):
 
     window: Annotated[int, Field(ge=1, le=1000)] | None = None
     lr: Annotated[float, Field(gt=0, le=1)] | None = None
-    batch_size: Annotated[int, Field(ge=1, le=1_000_000)] | None = None
+    batch_size: Annotated[int, Field(ge=1)] | None = None
     lr_step_size: Annotated[int, Field(ge=1, le=10_000_000)] | None = None
     lr_gamma: Annotated[float, Field(gt=0, le=1)] | None = None
-    max_steps: Annotated[int, Field(ge=1, le=100_000_000)] | None = None
+    max_steps: Annotated[int, Field(ge=1)] | None = None
     not_sure: Literal["drop", "soft"] | None = None
     val_fraction: Annotated[float, Field(ge=0, le=0.9)] | None = None
     split_salt: Annotated[str, Field(min_length=1, max_length=64)] | None = None
@@ -101,7 +109,7 @@ class RMOverrides(_Overrides):
     checkpoint_every: Annotated[int, Field(ge=0, le=10_000_000)] | None = None
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = None
     device: Device | None = None
-    ensemble_size: Annotated[int, Field(ge=1, le=32)] | None = None
+    ensemble_size: Annotated[int, Field(ge=1)] | None = None
 
 
 def checked_overrides(name: str, model: type[_Overrides], values: dict[str, Any]) -> dict[str, Any]:
@@ -114,6 +122,41 @@ def checked_overrides(name: str, model: type[_Overrides], values: dict[str, Any]
         where = ".".join(str(part) for part in first["loc"])
         raise ValueError(f"{name}.{where}: {first['msg']}") from None
     return values
+
+
+_PPO_SETTING_BOUNDS = {
+    "env_steps": "max_env_steps",
+    "total_iterations": "max_total_iterations",
+    "num_envs": "max_num_envs",
+    "rollout_steps": "max_rollout_steps",
+    "eval_episodes": "max_eval_episodes",
+}
+SETTING_BOUNDS: dict[type[_Overrides], dict[str, str]] = {
+    PPOOverrides: _PPO_SETTING_BOUNDS,
+    FinetuneOverrides: {},
+    RMOverrides: {
+        "max_steps": "max_rm_steps",
+        "batch_size": "max_rm_batch_size",
+        "ensemble_size": "max_rm_ensemble_size",
+    },
+}
+"""Per model, field -> the `Settings` attribute that holds its upper bound."""
+
+
+def setting_bound_problem(
+    name: str, model: type[_Overrides], values: Mapping[str, Any], settings: Settings
+) -> str | None:
+    """The first field of ``values`` (already checked by `checked_overrides`) above its bound in
+    ``settings``, as a message naming ``name.field`` and the setting; None when all fit."""
+    for field, setting in SETTING_BOUNDS[model].items():
+        value = values.get(field)
+        bound = getattr(settings, setting)
+        if value is not None and value > bound:
+            return (
+                f"{name}.{field}: Input should be less than or equal to {bound} "
+                f"(DEXPREFS_{setting.upper()} raises the bound)"
+            )
+    return None
 
 
 PRESET_NAMES: tuple[str, ...] = get_args(Preset)

@@ -20,6 +20,7 @@ from server.repositories import batches as batches_repo
 from server.repositories import iterations as repo
 from server.schemas.iterations import (
     PHASES,
+    TYPED,
     EvaluateAccepted,
     EvaluateRequest,
     IterationCreate,
@@ -28,6 +29,7 @@ from server.schemas.iterations import (
     JobPublic,
     PhaseProgress,
 )
+from server.schemas.training_configs import setting_bound_problem
 from server.services.errors import Conflict, Invalid, NotFound
 
 ADVANCE_TASK = "iteration.advance"
@@ -43,8 +45,18 @@ PHASE_JOB_KIND = {
 }
 
 
+def check_setting_bounds(body: IterationCreate, settings: Settings) -> None:
+    """Raise Invalid naming the first training-config field above its ``DEXPREFS_MAX_*`` bound."""
+    for name, model in TYPED.items():
+        problem = setting_bound_problem(name, model, getattr(body, name), settings)
+        if problem is not None:
+            raise Invalid(problem)
+
+
 def create_iteration(session: Session, settings: Settings, body: IterationCreate) -> Iteration:
-    """Store the iteration (status ``created``) and ask the orchestrator to start it."""
+    """Check the configs' bounds in ``settings``, store the iteration (status ``created``) and ask
+    the orchestrator to start it."""
+    check_setting_bounds(body, settings)
     begin_write(session)
     parent = None
     if body.parent_id is not None:

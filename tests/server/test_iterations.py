@@ -46,6 +46,70 @@ def test_every_worker_default_passes_the_typed_overrides():
     checked_overrides("rm", RMOverrides, dataclasses.asdict(RMTrainConfig()) | {"ensemble_size": 3})
 
 
+def test_every_worker_default_fits_the_default_setting_bounds():
+    from server.config import Settings
+    from server.schemas.training_configs import PPOOverrides, RMOverrides, setting_bound_problem
+    from worker.training.ppo.config import PRESETS, config_for_task
+    from worker.training.rm.trainer import RMTrainConfig
+
+    defaults = Settings(secret_key="x" * 40)
+    for preset in PRESETS:
+        ppo = config_for_task("HandOver", preset).to_dict()
+        assert setting_bound_problem("ppo", PPOOverrides, ppo, defaults) is None, preset
+    rm = dataclasses.asdict(RMTrainConfig()) | {"ensemble_size": 3}
+    assert setting_bound_problem("rm", RMOverrides, rm, defaults) is None
+
+
+def test_bounds_come_from_settings_that_an_admin_can_raise(client, admin, settings, monkeypatch):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.config import Settings
+    from server.schemas.training_configs import SETTING_BOUNDS
+
+    over = {
+        "ppo.num_envs": (BODY | {"ppo": {"num_envs": 65_537}}, "DEXPREFS_MAX_NUM_ENVS"),
+        "finetune_ppo.env_steps": (
+            BODY | {"finetune_ppo": {"env_steps": 10**10 + 1}},
+            "DEXPREFS_MAX_ENV_STEPS",
+        ),
+        "ppo.total_iterations": (
+            BODY | {"ppo": {"total_iterations": 10_000_001}},
+            "DEXPREFS_MAX_TOTAL_ITERATIONS",
+        ),
+        "rm.ensemble_size": (BODY | {"rm": {"ensemble_size": 33}}, "DEXPREFS_MAX_RM_ENSEMBLE_SIZE"),
+        "rm.max_steps": (BODY | {"rm": {"max_steps": 100_000_001}}, "DEXPREFS_MAX_RM_STEPS"),
+    }
+    for field, (body, setting) in over.items():
+        response = client.post("/api/v1/iterations", headers=admin.headers, json=body)
+        assert response.status_code == 422, response.text
+        assert response.json()["detail"].startswith(f"{field}: Input should be less than or equal to")
+        assert setting in response.json()["detail"]
+    assert client.get("/api/v1/iterations", headers=admin.headers).json()["count"] == 0
+
+    for name, value in {
+        "DEXPREFS_MAX_NUM_ENVS": "131072",
+        "DEXPREFS_MAX_ENV_STEPS": str(10**11),
+        "DEXPREFS_MAX_TOTAL_ITERATIONS": "20000000",
+        "DEXPREFS_MAX_RM_ENSEMBLE_SIZE": "64",
+        "DEXPREFS_MAX_RM_STEPS": str(10**9),
+    }.items():
+        monkeypatch.setenv(name, value)
+    # The test's own settings, less the bounds, which now come from the environment.
+    bounds = {setting for fields in SETTING_BOUNDS.values() for setting in fields.values()}
+    raised = Settings(**settings.model_dump(exclude=bounds))
+    assert (raised.max_num_envs, raised.max_rm_ensemble_size) == (131_072, 64)
+    application = create_app(raised)
+    with TestClient(application) as raised_client:
+        for field, (body, _setting) in over.items():
+            response = raised_client.post("/api/v1/iterations", headers=admin.headers, json=body)
+            assert response.status_code == 202, (field, response.text)
+        listed = raised_client.get("/api/v1/iterations", headers=admin.headers).json()
+    application.state.db.dispose()
+    assert listed["count"] == len(over)
+    assert any(iteration["config"]["ppo"] == {"num_envs": 65_537} for iteration in listed["data"])
+
+
 def test_task_names_match_the_registry():
     import sim
     from server.schemas.iterations import TASK_NAMES
