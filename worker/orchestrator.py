@@ -155,7 +155,8 @@ def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> di
 
 def _create_policies(step: _Step) -> None:
     """Iteration 1: tasks x seeds from scratch. Later: one rm_finetuned child per parent policy,
-    starting from the parent's last checkpoint, rewarded by the parent iteration's RM."""
+    starting from the checkpoint the parent iteration selected for the parent (see
+    `worker.policies.finetune_start`), rewarded by the parent iteration's RM."""
     import sim
 
     iteration, config = step.iteration, step.config

@@ -16,7 +16,7 @@ from sqlalchemy import delete, select
 
 from server.artifacts import ArtifactStore
 from server.db.base import utcnow
-from server.db.models import Checkpoint, Policy, TrainingMetric, Trajectory, VideoStatus
+from server.db.models import Checkpoint, Iteration, Policy, TrainingMetric, Trajectory, VideoStatus
 from server.db.session import Database
 
 Progress = Callable[[int, int], None]
@@ -78,6 +78,26 @@ def policy_run_dir(store: ArtifactStore, policy_id: int) -> Path:
     return store.path(f"policies/{policy_id}")
 
 
+def finetune_start(db: Database, store: ArtifactStore, parent_id: int) -> Path:
+    """The checkpoint a fine-tuned child starts from: the one its parent's iteration selected for
+    collection (so the child starts from the very policy its Original trajectories show), else,
+    for a parent whose iteration selected none, the parent's last checkpoint."""
+    from worker.training.ppo.checkpoints import latest_checkpoint
+
+    with db.session() as session:
+        parent = session.get(Policy, parent_id)
+        iteration = session.get(Iteration, parent.iteration_id) if parent and parent.iteration_id else None
+        selected = (iteration.config or {}).get("selected_checkpoints", {}) if iteration else {}
+        choice = selected.get(str(parent_id))
+        row = session.get(Checkpoint, int(choice["checkpoint_id"])) if choice else None
+        if row is not None and row.path and store.path(row.path).is_dir():
+            return store.path(row.path)
+    last = latest_checkpoint(policy_run_dir(store, parent_id))
+    if last is None:
+        raise RuntimeError(f"parent policy {parent_id} has no checkpoint to fine-tune from")
+    return last
+
+
 def finished_policies(db: Database, policy: Policy) -> list[int]:
     """Policies of the same set (iteration, task, kind) trained before this one: S of Alg. 1."""
     with db.session() as session:
@@ -112,11 +132,7 @@ def train_policy_row(
         session.expunge(policy)
     overrides = {k: v for k, v in policy.config.items() if k not in FINETUNE_KEYS}
     config = config_for_task(policy.task, **{**overrides, "seed": policy.seed})
-    init_from = None
-    if policy.parent_id is not None:
-        init_from = latest_checkpoint(policy_run_dir(store, policy.parent_id))
-        if init_from is None:
-            raise RuntimeError(f"parent policy {policy.parent_id} has no checkpoint to fine-tune from")
+    init_from = None if policy.parent_id is None else finetune_start(db, store, policy.parent_id)
     reward_transform = _reward_hook(db, store, policy, config.num_envs, init_from)
     finished = []
     for other in finished_policies(db, policy):

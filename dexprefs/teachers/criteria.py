@@ -130,11 +130,29 @@ def action_magnitude(arrays: Arrays) -> NDArray[np.float64]:
     return -np.mean(a**2, axis=(1, 2))
 
 
+def action_rate(arrays: Arrays) -> NDArray[np.float64]:
+    """``r_t = -mean_{hand, actuator} (a_t - a_{t-1})^2``: the negative mean squared change of the
+    finger actions from one control step to the next.
+
+    A hand whose commanded targets jump from step to step trembles, whatever its joints end up
+    doing. Units: (action / step)^2 with actions in [-1, 1], so in [-4, 0]. Causal: ``r_t`` uses
+    steps ``t-1 .. t``; step 0, which has no difference of its own, repeats ``r_1``. A single
+    step: 0.
+    """
+    a = _hands(arrays, "actions", ACTION_DIM)
+    horizon = a.shape[0]
+    if horizon < 2:
+        return np.zeros(horizon)
+    per_step = -np.mean(np.diff(a, axis=0) ** 2, axis=(1, 2))
+    return np.concatenate([per_step[:1], per_step])
+
+
 BUILT_IN: dict[str, Criterion] = {
     "jerk": jerk,
     "joint_limit_margin": joint_limit_margin,
     "finger_spread": finger_spread,
     "action_magnitude": action_magnitude,
+    "action_rate": action_rate,
 }
 _registry.update(BUILT_IN)
 

@@ -84,16 +84,29 @@ def test_action_magnitude_and_the_mean_over_hands():
     assert evaluate_criterion("action_magnitude", one_hand).tolist() == pytest.approx([-0.25] * 4)
 
 
+def test_action_rate_is_the_squared_step_to_step_change_of_the_actions():
+    actions = np.zeros((4, 2, 20))
+    actions[2, 0] = 1.0  # one hand's targets jump up at step 2 and back at step 3
+    r = evaluate_criterion("action_rate", arrays(np.zeros((4, 2, 24)), actions))
+    # steps 1..3: changes 0, 1, -1 on one hand of two; step 0 repeats step 1
+    assert r.tolist() == pytest.approx([0.0, 0.0, -0.5, -0.5])
+    steady = np.full((5, 2, 20), 0.7)
+    assert np.allclose(evaluate_criterion("action_rate", arrays(np.zeros((5, 2, 24)), steady)), 0.0)
+    single = {"joint_pos": np.zeros((1, 24)), "actions": np.ones((1, 20))}
+    assert evaluate_criterion("action_rate", single).tolist() == [0.0]
+
+
 def test_register_and_module_function_specs():
     def stillness(a):
         return -np.abs(np.asarray(a["joint_pos"])).mean(axis=(1, 2))
 
     register_criterion("test_stillness", stillness)
-    assert "test_stillness" in criteria() and criteria()[:4] == [
+    assert "test_stillness" in criteria() and criteria()[:5] == [
         "jerk",
         "joint_limit_margin",
         "finger_spread",
         "action_magnitude",
+        "action_rate",
     ]
     assert evaluate_criterion("test_stillness", arrays(np.ones((2, 1, 24)))).tolist() == [-1.0, -1.0]
     with pytest.raises(CriterionError, match="already registered"):

@@ -87,3 +87,37 @@ def test_a_policy_row_takes_a_preset_and_a_budget_in_env_steps(db, settings):
     assert saved["total_iterations"] == 4 and saved["num_envs"] == 8
     assert saved["adaptive_lr"] is PRESETS["cpu"]["adaptive_lr"]
     assert saved["actor_hidden"] == list(PRESETS["cpu"]["actor_hidden"])
+
+
+def test_a_fine_tune_starts_from_the_checkpoint_its_parents_iteration_selected(db, settings):
+    from server.db.models import Iteration
+    from worker.policies import finetune_start
+
+    store = ArtifactStore(settings.artifacts_dir)
+    with db.session() as session:
+        iteration = Iteration(index=1, config={})
+        session.add(iteration)
+        session.flush()
+        parent = Policy(task="HandOver", seed=0, config={}, iteration_id=iteration.id)
+        session.add(parent)
+        session.flush()
+        rows = []
+        for step in (200, 400, 600):
+            relative = f"policies/{parent.id}/checkpoints/iter_{step:06d}"
+            store.path(relative).mkdir(parents=True)
+            for name in ("model.safetensors", "state.json"):  # what makes a checkpoint folder complete
+                (store.path(relative) / name).write_text("{}")
+            rows.append(Checkpoint(policy_id=parent.id, step=step, path=relative))
+        session.add_all(rows)
+        session.flush()
+        parent_id, middle = parent.id, rows[1]
+        # Nothing selected yet: the parent's last checkpoint.
+        session.commit()
+        assert finetune_start(db, store, parent_id).name == "iter_000600"
+        # The collection phase chose the middle one (e.g. the last that passed the keep threshold).
+        iteration = session.get(Iteration, iteration.id)
+        iteration.config = {
+            "selected_checkpoints": {str(parent_id): {"checkpoint_id": middle.id, "step": 400}}
+        }
+        session.commit()
+    assert finetune_start(db, store, parent_id) == store.path(f"policies/{parent_id}/checkpoints/iter_000400")
