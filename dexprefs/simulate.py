@@ -400,12 +400,51 @@ class Simulation:
             archive.extractall(target)
         return target / f"reward-model-{reward_model_id}"
 
-    def run_iteration(self, k: int, parent_id: int | None) -> tuple[int, dict[str, Any]]:
+    @property
+    def progress_path(self) -> Path:
+        """``progress.json`` in the report folder: the iteration id of each k, written right after
+        its POST, so that a rerun after a kill waits on the same iteration instead of a new one."""
+        return self.out_dir / "progress.json"
+
+    def _started_iterations(self) -> dict[int, int]:
+        if not self.progress_path.is_file():
+            return {}
+        try:
+            data = json.loads(self.progress_path.read_text())
+            return {int(k): int(v) for k, v in data["iterations"].items()}
+        except (ValueError, KeyError, TypeError, AttributeError):
+            raise SimulationError(
+                f"{self.progress_path} is not a simulate progress file; remove it or use another --out"
+            ) from None
+
+    def _record_started(self, k: int, iteration_id: int) -> None:
+        started = self._started_iterations() | {k: iteration_id}
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.progress_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"iterations": {str(key): v for key, v in sorted(started.items())}}))
+        tmp.replace(self.progress_path)
+
+    def _finished_record(self, k: int, iteration_id: int) -> dict[str, Any] | None:
+        """The summary of iteration k from an earlier run, when it finished for this iteration id."""
+        path = self.out_dir / f"iteration-{k}" / "summary.json"
+        if not path.is_file():
+            return None
+        record = json.loads(path.read_text())
+        return record if record.get("iteration_id") == iteration_id else None
+
+    def run_iteration(
+        self, k: int, parent_id: int | None, iteration_id: int | None = None
+    ) -> tuple[int, dict[str, Any]]:
+        """Run iteration k, or with ``iteration_id`` (started by an earlier, killed run) see it through."""
         started = time.monotonic()
-        body = dict(self.config.iteration)
-        body |= {"parent_id": parent_id} if parent_id is not None else {"from_scratch": True}
-        iteration_id = int(self.api.json("POST", "/api/v1/iterations", json=body)["id"])
-        self.say(f"iteration {k} of {self.config.iterations}: id {iteration_id}")
+        if iteration_id is None:
+            body = dict(self.config.iteration)
+            body |= {"parent_id": parent_id} if parent_id is not None else {"from_scratch": True}
+            iteration_id = int(self.api.json("POST", "/api/v1/iterations", json=body)["id"])
+            self._record_started(k, iteration_id)
+            self.say(f"iteration {k} of {self.config.iterations}: id {iteration_id}")
+        else:
+            self.say(f"iteration {k} of {self.config.iterations}: id {iteration_id}, resumed")
         marks: dict[str, float] = {}
         detail = self._wait(iteration_id, lambda d: d["phase"] in AFTER_RENDERING, "its trajectories")
         marks["to_labeling_s"] = time.monotonic() - started
@@ -514,9 +553,22 @@ class Simulation:
             threads.append(thread)
         records: list[dict[str, Any]] = []
         parent_id = None
+        started = self._started_iterations()
         try:
             for k in range(1, self.config.iterations + 1):
-                parent_id, record = self.run_iteration(k, parent_id)
+                earlier = started.get(k)
+                record = self._finished_record(k, earlier) if earlier is not None else None
+                if record is not None and earlier is not None:
+                    # Finished before the kill: its train pairs still count as seen by the RM.
+                    detail = self.api.json("GET", f"/api/v1/iterations/{earlier}")
+                    train = self._export(int(detail["batch_id"]))
+                    self.trained_pairs |= {
+                        frozenset((p["trajectory_a_id"], p["trajectory_b_id"])) for p in train.pairs
+                    }
+                    parent_id = earlier
+                    self.say(f"iteration {k} of {self.config.iterations}: id {earlier}, finished earlier")
+                else:
+                    parent_id, record = self.run_iteration(k, parent_id, earlier)
                 records.append(record)
                 self.say(summary_line(record))
         finally:

@@ -139,3 +139,60 @@ def test_cli_refuses_a_bad_teacher_spec_with_exit_code_2(tmp_path) -> None:
     config.write_text(json.dumps({"iteration": {"tasks": ["HandOver"]}, "teachers": []}))
     result = CliRunner().invoke(app, ["simulate", "--config", str(config)])
     assert result.exit_code == 2 and "at least one teacher" in result.output
+
+
+class _FakeApi:
+    """Answers the two calls a resumed run makes for an iteration finished before the kill."""
+
+    def __init__(self, batch_id: int) -> None:
+        self.batch_id = batch_id
+        self.calls: list[tuple[str, str]] = []
+        self.http = type("Http", (), {"headers": {"Authorization": "Bearer t"}})()
+
+    def json(self, method: str, path: str, **_: object) -> dict[str, object]:
+        self.calls.append((method, path))
+        if method == "POST":
+            raise AssertionError("a resumed run must not start a new iteration")
+        return {"batch_id": self.batch_id}
+
+
+def test_a_rerun_waits_on_the_iterations_a_killed_run_started(tmp_path, monkeypatch) -> None:
+    from dexprefs.simulate import Simulation, SimulationConfig, SimulationError
+
+    config = SimulationConfig(iteration={"tasks": ["HandOver"]}, teachers=[], iterations=3)
+    sim = Simulation(_FakeApi(batch_id=7), "http://x", config, [], "pw", tmp_path, say=lambda _: None)
+    assert sim._started_iterations() == {}
+    sim._record_started(1, 11)
+    sim._record_started(2, 12)
+    assert sim._started_iterations() == {1: 11, 2: 12}
+    # Iteration 1 finished (its summary names id 11); iteration 2 was running at the kill.
+    (tmp_path / "iteration-1").mkdir()
+    (tmp_path / "iteration-1" / "summary.json").write_text(json.dumps({"k": 1, "iteration_id": 11}))
+    assert sim._finished_record(1, 11) == {"k": 1, "iteration_id": 11}
+    assert sim._finished_record(1, 99) is None  # a summary of another database's iteration
+    assert sim._finished_record(2, 12) is None
+
+    resumed: list[tuple[int, int | None, int | None]] = []
+
+    def run_iteration(k: int, parent_id: int | None, iteration_id: int | None = None):
+        resumed.append((k, parent_id, iteration_id))
+        return (iteration_id or 100 + k), {"k": k, "iteration_id": iteration_id or 100 + k}
+
+    monkeypatch.setattr(sim, "run_iteration", run_iteration)
+    monkeypatch.setattr(
+        sim,
+        "_export",
+        lambda batch_id: type("B", (), {"pairs": [{"trajectory_a_id": 1, "trajectory_b_id": 2}]})(),
+    )
+    for helper in ("write_plots", "summary_line", "summary_markdown"):  # they read full records
+        monkeypatch.setattr(f"dexprefs.simulate.{helper}", lambda *args: "")
+    records = sim.run()
+    # 1 is read back, 2 is waited on under its old id with 1 as parent, 3 is started anew.
+    assert resumed == [(2, 11, 12), (3, 12, None)]
+    assert [r["k"] for r in records] == [1, 2, 3]
+    assert sim.trained_pairs == {frozenset((1, 2))}
+    assert ("GET", "/api/v1/iterations/11") in sim.api.calls
+
+    sim.progress_path.write_text("not json")
+    with pytest.raises(SimulationError, match="not a simulate progress file"):
+        sim._started_iterations()
