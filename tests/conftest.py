@@ -11,20 +11,22 @@ from __future__ import annotations
 import io
 import os
 import shutil
-import socket
-import subprocess
-import sys
-import time
+import tempfile
 import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
-import httpx
+import av
 import numpy as np
 import pytest
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
+
+from dexprefs import services
+from dexprefs.services import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 PG_URL = os.environ.get("DEXPREFS_TEST_DATABASE_URL")
@@ -41,8 +43,36 @@ def model_tables() -> list[str]:
     return [table.name for table in reversed(Base.metadata.sorted_tables)]
 
 
-# A few bytes with a valid MP4 header: enough for upload validation and range requests.
-FAKE_MP4 = b"\x00\x00\x00\x18ftypisom\x00\x00\x02\x00isomiso2" + bytes(range(256)) * 8
+def h264_clip(frames: int, fps: int = 30, size: tuple[int, int] = (160, 120), seed: int = 0) -> bytes:
+    """A small H.264 MP4 (yuv420p, faststart) whose frames differ, so playback is visible."""
+    rng = np.random.default_rng(seed)
+    base = rng.integers(40, 200, 3)
+    # faststart rewrites the file to put the index first, so it needs a real file, not a buffer.
+    path = Path(tempfile.mkdtemp()) / "clip.mp4"
+    with av.open(str(path), mode="w", options={"movflags": "+faststart"}) as container:
+        stream = container.add_stream("libx264", rate=fps)
+        stream.width, stream.height = size
+        stream.pix_fmt = "yuv420p"
+        bar = max(size[0] // 8, 2)
+        for i in range(frames):
+            image = np.zeros((size[1], size[0], 3), np.uint8)
+            image[:] = base
+            x = int(i / max(frames - 1, 1) * (size[0] - bar))
+            image[size[1] // 3 : 2 * size[1] // 3, x : x + bar] = 255
+            for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    data = path.read_bytes()
+    shutil.rmtree(path.parent)
+    return data
+
+
+@lru_cache(maxsize=64)
+def mp4_clip(frames: int = 12, fps: int = 30) -> bytes:
+    """A tiny real H.264 MP4 of ``frames`` frames, what an upload of H = ``frames`` steps needs
+    (the upload route probes videos with PyAV); cached, as many tests upload the same length."""
+    return h264_clip(frames, fps, size=(32, 24))
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -173,10 +203,17 @@ def npz_bytes(length: int = 12, n_hands: int = 2, seed: int = 0, **extra: np.nda
 
 @pytest.fixture
 def upload(client, admin) -> Callable[..., int]:
-    def do(task: str = "HandOver", length: int = 12, seed: int = 0, video: bytes | None = FAKE_MP4) -> int:
+    def do(
+        task: str = "HandOver",
+        length: int = 12,
+        seed: int = 0,
+        video: bytes | Literal["clip"] | None = "clip",
+    ) -> int:
+        """Upload a trajectory of ``length`` steps with ``video`` ("clip": a real clip of as many
+        frames; None: no video); returns its id."""
         files = {"arrays": ("arrays.npz", npz_bytes(length, seed=seed), "application/octet-stream")}
         if video is not None:
-            files["video"] = ("clip.mp4", video, "video/mp4")
+            files["video"] = ("clip.mp4", mp4_clip(length) if video == "clip" else video, "video/mp4")
         response = client.post(
             "/api/v1/trajectories", headers=admin.headers, data={"task": task}, files=files
         )
@@ -201,42 +238,20 @@ def make_batch(client, admin, upload) -> Callable[..., tuple[int, list[tuple[int
     return do
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 @dataclass
 class LiveServer:
+    """One API process that a test can stop, kill and start again on the same port and env."""
+
     url: str
     env: dict[str, str]
-    process: subprocess.Popen[bytes] | None = None
+    process: services.Process | None = None
     port: int = 0
 
     def start(self, workers: int = 1) -> None:
-        command = [
-            sys.executable,
-            "-m",
-            "uvicorn",
-            "server.app:create_app",
-            "--factory",
-            "--host",
-            "127.0.0.1",
-        ]
-        command += ["--port", str(self.port), "--workers", str(workers), "--log-level", "warning"]
-        self.process = subprocess.Popen(command, cwd=ROOT, env=self.env)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1).status_code < 500:
-                    return
-            except httpx.HTTPError:
-                pass
-            if self.process.poll() is not None:
-                raise RuntimeError(f"server exited with {self.process.returncode}")
-            time.sleep(0.1)
-        raise RuntimeError("server did not start within 30 s")
+        command = services.api_command(self.port, workers=workers, log_level="warning")
+        self.process = services.spawn(command, env=self.env, cwd=ROOT)
+        # Any answer below 500 means it serves; what /healthz reports is the tests' business.
+        services.wait_healthy(self.url, 30, self.process, name="the live server", accept=lambda s: s < 500)
 
     def kill(self) -> None:
         if self.process is not None and self.process.poll() is None:
@@ -244,12 +259,8 @@ class LiveServer:
             self.process.wait(10)
 
     def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
+        if self.process is not None:
+            services.stop(self.process, grace=10)
 
 
 @pytest.fixture

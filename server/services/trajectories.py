@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 import re
 import uuid
 import zipfile
@@ -19,10 +20,14 @@ from server.db.session import begin_write
 from server.repositories import trajectories as trajectories_repo
 from server.repositories.users import Principal
 from server.services.errors import Invalid
+from server.services.videos import DEFAULT_FPS, probe_video
 
 TASK_PATTERN = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")
 JOINTS_PER_HAND = 24
 FINGER_ACTIONS_PER_HAND = 20
+UNIT_RANGE_ARRAYS = ("joint_pos", "actions")
+"""Arrays the contract (README, docs/teachers.md) puts in [-1, 1]: joint positions scaled by the
+joint limits and the finger actions, as the sim clips them. The reward model reads them as such."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,8 @@ def validate_arrays(data: bytes, max_uncompressed_bytes: int = DEFAULT_MAX_NPZ_B
         # numpy hands back raw bytes for a member without the .npy header
         if not isinstance(value, np.ndarray):
             raise Invalid(f"arrays: member {name[:80]!r} is not a readable .npy array")
+        if value.dtype.kind in "fc" and not np.all(np.isfinite(value)):
+            raise Invalid(f"arrays: {name[:80]} contains NaN or infinite values")
 
     for name in ("joint_pos", "actions"):
         if name not in arrays:
@@ -88,6 +95,8 @@ def validate_arrays(data: bytes, max_uncompressed_bytes: int = DEFAULT_MAX_NPZ_B
             f"arrays: actions must have shape [H, n_hands, 20] = {[length, n_hands, 20]} to match joint_pos, "
             f"got {list(actions.shape)}"
         )
+    for name in UNIT_RANGE_ARRAYS:
+        _expect_unit_range(arrays[name], name)
     for name in ("qpos", "qvel"):
         if name in arrays:
             _expect_float(arrays[name], name)
@@ -101,7 +110,10 @@ def validate_arrays(data: bytes, max_uncompressed_bytes: int = DEFAULT_MAX_NPZ_B
         _expect_float(reward, "reward")
         if reward.shape != (length,):
             raise Invalid(f"arrays: reward must have shape [H] = [{length}], got {list(reward.shape)}")
-        episode_return = float(reward.sum())
+        with np.errstate(over="ignore"):  # an overflowing sum is refused just below
+            episode_return = float(reward.sum(dtype=np.float64))
+        if not math.isfinite(episode_return):  # finite steps can still overflow the sum
+            raise Invalid("arrays: reward sums to a non-finite episode return")
     success = None
     if "success" in arrays:
         flags = arrays["success"]
@@ -116,10 +128,19 @@ def validate_arrays(data: bytes, max_uncompressed_bytes: int = DEFAULT_MAX_NPZ_B
 
 
 def _expect_float(array: np.ndarray, name: str) -> None:
+    """``array`` is of a real number type (finiteness is checked for every member on loading)."""
     if array.dtype.kind not in "fiu":
         raise Invalid(f"arrays: {name} must be numeric, got dtype {array.dtype}")
-    if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
-        raise Invalid(f"arrays: {name} contains NaN or infinite values")
+
+
+def _expect_unit_range(array: np.ndarray, name: str) -> None:
+    """``array`` (finite, numeric, [H, ...]) lies in [-1, 1]; else Invalid with the worst value."""
+    magnitude = np.abs(array)
+    worst = np.unravel_index(int(np.argmax(magnitude)), array.shape)
+    if magnitude[worst] > 1:
+        raise Invalid(
+            f"arrays: {name} must lie in [-1, 1], found {array[worst].item():.6g} at step {int(worst[0])}"
+        )
 
 
 def video_suffix(data: bytes) -> str:
@@ -139,14 +160,19 @@ def create_uploaded(
     arrays: bytes,
     video: bytes | None,
     max_uncompressed_bytes: int = DEFAULT_MAX_NPZ_BYTES,
+    fps: float = DEFAULT_FPS,
 ) -> Trajectory:
-    """Validate, then store files and row together; on any failure nothing is left behind."""
+    """Validate (the arrays against the contract; the video, played at ``fps``, against their H),
+    then store files and row together; on any failure nothing is left behind."""
     if not TASK_PATTERN.match(task):
         raise Invalid("task: must start with a letter and use only letters, digits, '_' or '-' (at most 64)")
     if policy_name is not None and not (1 <= len(policy_name) <= 128):
         raise Invalid("policy: must be 1 to 128 characters")
     checked = validate_arrays(arrays, max_uncompressed_bytes)
-    suffix = video_suffix(video) if video is not None else None
+    suffix = None
+    if video is not None:
+        suffix = video_suffix(video)
+        probe_video(video, suffix, checked.length, fps)
 
     staging = f"uploads/{uuid.uuid4().hex}"
     store.write_bytes(f"{staging}/arrays.npz", arrays)

@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from tests.conftest import FAKE_MP4
+from tests.conftest import mp4_clip
 
 
 def test_video_url_supports_range_requests_without_login(client, make_user, make_batch):
@@ -9,11 +9,11 @@ def test_video_url_supports_range_requests_without_login(client, make_user, make
     url = client.get("/api/v1/pairs/next", headers=labeler.headers).json()["left"]["video_url"]
     assert not client.cookies  # the signed URL alone opens it: no cookie, no Authorization header
     full = client.get(url)
-    assert full.status_code == 200 and full.content == FAKE_MP4
+    assert full.status_code == 200 and full.content == mp4_clip(12)  # what make_batch uploads
     assert full.headers["content-type"] == "video/mp4" and full.headers["accept-ranges"] == "bytes"
     part = client.get(url, headers={"Range": "bytes=4-11"})
     assert part.status_code == 206 and part.content == b"ftypisom"
-    assert part.headers["content-range"] == f"bytes 4-11/{len(FAKE_MP4)}"
+    assert part.headers["content-range"] == f"bytes 4-11/{len(mp4_clip(12))}"
 
 
 def test_tampered_missing_or_escaping_media_paths_are_refused(client, admin, upload):

@@ -14,6 +14,7 @@ from server.schemas.ids import PathId
 from server.schemas.trajectories import TrajectoryCreated, TrajectoryPublic
 from server.services.errors import Invalid
 from server.services.trajectories import create_uploaded, may_view
+from server.services.videos import DEFAULT_FPS
 
 router = APIRouter(prefix="/api/v1/trajectories", tags=["trajectories"])
 
@@ -35,14 +36,20 @@ async def upload_trajectory(
     arrays: Annotated[
         UploadFile, File(description=".npz with joint_pos [H, n_hands, 24] and actions [H, n_hands, 20]")
     ],
-    video: Annotated[UploadFile | None, File(description="MP4 (H.264) or WebM clip")] = None,
+    video: Annotated[
+        UploadFile | None,
+        File(description="MP4 or WebM clip (H.264, VP8, VP9 or AV1), one frame per step (H +-1) at fps"),
+    ] = None,
     policy: Annotated[str | None, Form()] = None,
+    fps: Annotated[
+        float, Form(gt=0, le=1000, description="the video's playback rate; its H frames last H / fps seconds")
+    ] = DEFAULT_FPS,
 ):
     limit = settings.max_upload_mb << 20
     arrays_bytes = await _read_limited(arrays, "arrays", limit)
     video_bytes = await _read_limited(video, "video", limit) if video is not None else None
     trajectory = create_uploaded(
-        session, store, task, policy, arrays_bytes, video_bytes, settings.max_npz_uncompressed_mb << 20
+        session, store, task, policy, arrays_bytes, video_bytes, settings.max_npz_uncompressed_mb << 20, fps
     )
     return TrajectoryCreated(id=trajectory.id, task=trajectory.task, length=trajectory.length)
 
