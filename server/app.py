@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import math
 from contextlib import asynccontextmanager
 from pathlib import Path
-from typing import Any
 
-from fastapi import FastAPI, Request
-from fastapi.encoders import jsonable_encoder
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 
 from server.api.deps import ActiveAccounts
+from server.api.errors import add_error_handlers
 from server.api.routes import (
     auth,
     batches,
@@ -31,24 +27,11 @@ from server.api.routes import (
     trajectories,
     users,
 )
-from server.artifacts import ArtifactStore, UnsafePathError
+from server.artifacts import ArtifactStore
 from server.config import Settings, get_settings
 from server.db.session import Database
-from server.services.errors import ServiceError, Throttled
 
 FRONTEND_DIR = Path(__file__).resolve().parent.parent / "frontend"
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with every NaN or infinite float written as a string ("nan", "inf", "-inf"), so a
-    422 that echoes such an input can itself be sent as JSON."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {key: json_safe(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(item) for item in value]
-    return value
 
 
 ROUTERS = (
@@ -91,19 +74,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = ArtifactStore(settings.artifacts_dir)
     settings.artifacts_dir.mkdir(parents=True, exist_ok=True)
 
-    @app.exception_handler(ServiceError)
-    async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
-        headers = {"Retry-After": str(exc.retry_after)} if isinstance(exc, Throttled) else None
-        return JSONResponse({"detail": exc.message}, status_code=exc.status_code, headers=headers)
-
-    @app.exception_handler(RequestValidationError)
-    async def _invalid_request(_request: Request, exc: RequestValidationError) -> JSONResponse:
-        return JSONResponse({"detail": json_safe(jsonable_encoder(exc.errors()))}, status_code=422)
-
-    @app.exception_handler(UnsafePathError)
-    async def _unsafe_path(_request: Request, exc: UnsafePathError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=404)
-
+    add_error_handlers(app, [*app.routes, *(route for router in ROUTERS for route in router.routes)])
     for router in ROUTERS:
         app.include_router(router)
     app.mount("/static", StaticFiles(directory=FRONTEND_DIR / "static"), name="static")

@@ -59,7 +59,7 @@ def decode_access_token(token: str, secret: str) -> TokenClaims | None:
     try:
         payload = jwt.decode(token, secret, algorithms=[TOKEN_ALGORITHM], options={"require": ["exp", "sub"]})
         user_id = int(payload["sub"])
-        if not 1 <= user_id <= MAX_ID:  # a signed but unbindable id is no user
+        if not 1 <= user_id <= MAX_ID:  # a signed id outside the API's id range is no user
             return None
         return TokenClaims(user_id, datetime.fromtimestamp(payload["exp"], UTC))
     except (jwt.PyJWTError, ValueError, KeyError, TypeError):

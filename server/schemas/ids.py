@@ -1,7 +1,9 @@
-"""Row ids as the API accepts them: 1 .. 2^63 - 1, the range of a signed 64-bit primary key.
+"""Row ids as the API accepts them: 1 .. 2^53 - 1, in path, query and body alike; others get 422.
 
-A larger number cannot be bound as a parameter on SQLite (OverflowError) or PostgreSQL (bigint),
-so it is refused with 422 at the edge, in path, query and body alike.
+2^53 - 1 is the largest integer that every JSON parser reads exactly (RFC 8259, section 6: a
+client that parses numbers as doubles, as JavaScript does, reads 2^63 - 1 and 2^63 + 1000 as the
+same number), so the documented bound means the same to every client. It is also far inside what
+SQLite and PostgreSQL can bind (2^63 - 1; a larger number was an OverflowError, a 500).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from typing import Annotated
 from fastapi import Path, Query
 from pydantic import Field
 
-MAX_ID = 2**63 - 1
+MAX_ID = 2**53 - 1
 
 RowId = Annotated[int, Field(ge=1, le=MAX_ID)]
 """A row id in a request body."""

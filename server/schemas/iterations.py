@@ -19,6 +19,7 @@ from pydantic import (
     model_validator,
 )
 
+from server.schemas.ids import RowId
 from server.schemas.training_configs import (
     PRESET_NAMES,
     FinetuneOverrides,
@@ -79,8 +80,13 @@ class IterationCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    tasks: list[str] = Field(min_length=1, max_length=64)
-    """Task names (``sim.list_tasks()``)."""
+    tasks: list[str] = Field(
+        min_length=1,
+        max_length=64,
+        # The validator below gives the message; the document lists the names.
+        json_schema_extra={"items": {"type": "string", "enum": list(TASK_NAMES)}, "uniqueItems": True},
+    )
+    """Task names (``sim.list_tasks()``), each at most once."""
     seeds_per_task: int = Field(default=2, ge=2, le=64)
     """Policies per task; at least 2, because a pair shows trajectories of different policies."""
     ppo: dict[str, Any] = Field(default_factory=dict)
@@ -100,7 +106,7 @@ class IterationCreate(BaseModel):
     labels_per_pair: int = Field(default=1, ge=1, le=50)
     rm: dict[str, Any] = Field(default_factory=dict)
     """RMTrainConfig of the iteration's reward model (plus ``ensemble_size``)."""
-    parent_id: int | None = None
+    parent_id: RowId | None = None
     """The iteration to continue; the latest done iteration when left out."""
     from_scratch: StrictBool = False
     """Train new policies from scratch even when a done iteration exists."""

@@ -1,4 +1,5 @@
-"""Domain errors. The app turns each into its HTTP status with ``{"detail": message}``."""
+"""Domain errors. The app turns each into its HTTP status with an ``ErrorResponse`` (``detail``: the
+message)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,12 @@ class Conflict(ServiceError):
 
 class Invalid(ServiceError):
     status_code = 422
+
+
+class TooLarge(ServiceError):
+    """An uploaded file over the upload limit."""
+
+    status_code = 413
 
 
 class Throttled(ServiceError):

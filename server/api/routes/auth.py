@@ -7,13 +7,14 @@ from fastapi.security import OAuth2PasswordRequestForm
 
 from server.api.deps import SessionDep, SettingsDep
 from server.schemas.auth import Token
+from server.schemas.errors import error_responses
 from server.security import create_access_token
 from server.services.users import login
 
 router = APIRouter(prefix="/api/v1/auth", tags=["auth"])
 
 
-@router.post("/token", response_model=Token)
+@router.post("/token", response_model=Token, responses=error_responses(400, 401, 422, 429))
 def issue_token(
     request: Request,
     form: Annotated[OAuth2PasswordRequestForm, Depends()],

@@ -7,13 +7,19 @@ from fastapi.responses import StreamingResponse
 
 from server.api.deps import AdminDep, ArtifactStoreDep, DatabaseDep, SessionDep
 from server.db.models import Batch
+from server.schemas.errors import error_responses
 from server.schemas.ids import MAX_ID
 from server.services.exports import stream_preferences
 
 router = APIRouter(prefix="/api/v1/exports", tags=["exports"])
 
 
-@router.get("/preferences", response_class=StreamingResponse)
+@router.get(
+    "/preferences",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"application/zip": {}}, "description": "A streamed zip."}}
+    | error_responses(401, 403, 404, 422),
+)
 def export_preferences(
     db: DatabaseDep,
     session: SessionDep,

@@ -10,7 +10,11 @@ from server.schemas.health import ComponentHealth, Health
 router = APIRouter(tags=["health"])
 
 
-@router.get("/healthz", response_model=Health)
+@router.get(
+    "/healthz",
+    response_model=Health,
+    responses={503: {"model": Health, "description": "A component is down (the same body, ok false)."}},
+)
 def healthz(db: DatabaseDep, settings: SettingsDep, response: Response):
     """Database, broker and result-backend reachability; 503 when any of them is down."""
     try:

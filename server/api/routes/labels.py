@@ -6,6 +6,7 @@ from server.api.deps import CurrentLabeler, SessionDep, SettingsDep
 from server.db.base import utcnow
 from server.db.models import Label
 from server.repositories import labels as labels_repo
+from server.schemas.errors import error_responses
 from server.schemas.labels import LabelCreate, LabelPublic, LabelSummary
 from server.services.labeling import submit_label
 
@@ -30,7 +31,19 @@ def to_public(label: Label) -> LabelPublic:
     "",
     response_model=LabelPublic,
     status_code=status.HTTP_201_CREATED,
-    responses={200: {"description": "the same client_token again: the stored label, nothing new"}},
+    responses={200: {"description": "the same client_token again: the stored label, nothing new"}}
+    | error_responses(
+        400,
+        401,
+        404,
+        409,
+        422,
+        descriptions={
+            404: "The pair does not exist.",
+            409: "No lease on the pair, or it expired or is another labeler's; the client_token was "
+            "used for another pair; the caller labelled the pair already; or it has all its labels.",
+        },
+    ),
 )
 def add_label(
     body: LabelCreate, session: SessionDep, settings: SettingsDep, labeler: CurrentLabeler, response: Response
@@ -47,7 +60,7 @@ def add_label(
     return to_public(label)
 
 
-@router.get("/summary", response_model=LabelSummary)
+@router.get("/summary", response_model=LabelSummary, responses=error_responses(401))
 def my_summary(session: SessionDep, labeler: CurrentLabeler):
     """The caller's label count today (UTC) and in total."""
     today, total = labels_repo.counts_for(

@@ -8,6 +8,7 @@ from fastapi.responses import FileResponse
 from server.api.deps import ArtifactStoreDep, OptionalUser, SettingsDep
 from server.artifacts import UnsafePathError
 from server.db.models import Role
+from server.schemas.errors import error_responses
 from server.security import verify_media_signature
 
 router = APIRouter(tags=["media"])
@@ -16,7 +17,7 @@ mimetypes.add_type("video/mp4", ".mp4")
 mimetypes.add_type("video/webm", ".webm")
 
 
-@router.get("/media/{path:path}", response_class=FileResponse)
+@router.get("/media/{path:path}", response_class=FileResponse, responses=error_responses(401, 403, 404, 422))
 def get_media(
     path: str,
     store: ArtifactStoreDep,

@@ -6,6 +6,7 @@ from fastapi import APIRouter, Query, Response, status
 
 from server.api.deps import CurrentLabeler, SessionDep, SettingsDep
 from server.api.media_urls import media_url
+from server.schemas.errors import error_responses
 from server.schemas.ids import PathId, RowId
 from server.schemas.pairs import PairPublic, PairSide
 from server.services.labeling import next_pair, release_pair
@@ -16,7 +17,7 @@ router = APIRouter(prefix="/api/v1/pairs", tags=["pairs"])
 @router.get(
     "/next",
     response_model=PairPublic,
-    responses={204: {"description": "nothing left for this labeler"}},
+    responses={204: {"description": "nothing left for this labeler"}} | error_responses(401, 422),
 )
 def get_next_pair(
     session: SessionDep,
@@ -48,7 +49,9 @@ def get_next_pair(
     )
 
 
-@router.delete("/{pair_id}/lease", status_code=status.HTTP_204_NO_CONTENT)
+@router.delete(
+    "/{pair_id}/lease", status_code=status.HTTP_204_NO_CONTENT, responses=error_responses(401, 422)
+)
 def give_back(pair_id: PathId, session: SessionDep, labeler: CurrentLabeler):
     """Hand a held pair back to the queue (skip, or leaving the page)."""
     release_pair(session, labeler.id, pair_id)

@@ -17,19 +17,21 @@ from fastapi import APIRouter, Request, status
 from fastapi.responses import Response
 
 from server.api.deps import AdminDep, ArtifactStoreDep, SessionDep
+from server.schemas.errors import error_responses
 from server.schemas.ids import PathId
 from server.services import dashboard, plots
 from server.services.errors import NotFound
 from server.services.reports import iteration_report
 
-router = APIRouter(prefix="/api/v1/reports", tags=["reports"])
+router = APIRouter(prefix="/api/v1/reports", tags=["reports"], responses=error_responses(401, 403))
 
 CACHE_CONTROL = "private, no-cache"
 PNG_RESPONSES: dict[int | str, dict[str, object]] = {
     200: {"content": {"image/png": {}}, "description": "A PNG image."},
     304: {"description": "Not modified: the data behind the image is unchanged (If-None-Match)."},
-    404: {"description": "Unknown iteration, or nothing to plot yet (the detail says which)."},
-}
+} | error_responses(
+    404, 422, descriptions={404: "Unknown iteration, or nothing to plot yet (the detail says which)."}
+)
 
 
 def _quoted(tag: str) -> str:
@@ -70,7 +72,9 @@ def _png(request: Request, etag: str, render: Callable[[], bytes]) -> Response:
     return Response(body, media_type="image/png", headers=headers)
 
 
-@router.get("/{iteration_id}/throughput", response_model=dashboard.Throughput)
+@router.get(
+    "/{iteration_id}/throughput", response_model=dashboard.Throughput, responses=error_responses(404, 422)
+)
 def labeler_throughput(iteration_id: PathId, session: SessionDep, _admin: AdminDep):
     """Labels on the iteration's train and eval batches: in the last hour, and per labeler (labels,
     last hour, labels per hour of labeling)."""

@@ -3,12 +3,13 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from server.api.deps import AdminDep, SessionDep
+from server.schemas.errors import error_responses
 from server.schemas.ids import PathId
 from server.schemas.reports import IterationReport, LabelQualityReport
 from server.services.quality import label_quality
 from server.services.reports import iteration_report
 
-router = APIRouter(prefix="/api/v1/reports", tags=["reports"])
+router = APIRouter(prefix="/api/v1/reports", tags=["reports"], responses=error_responses(401, 403))
 
 
 @router.get("/labelers", response_model=LabelQualityReport)
@@ -17,7 +18,7 @@ def labelers_report(session: SessionDep, _admin: AdminDep):
     return label_quality(session)
 
 
-@router.get("/{iteration_id}", response_model=IterationReport)
+@router.get("/{iteration_id}", response_model=IterationReport, responses=error_responses(404, 422))
 def iteration_report_route(iteration_id: PathId, session: SessionDep, _admin: AdminDep):
     """Preference table (Policy+RM / Original / Not Sure per task, seen and unseen), success rates
     (mean +- std over seeds, original vs fine-tuned), c_HF per policy and set beside the RM score,

@@ -9,10 +9,13 @@ from sqlalchemy import select
 
 from server.api.deps import AdminDep, ArtifactStoreDep, SessionDep
 from server.db.models import RewardModel
+from server.schemas.errors import error_responses
 from server.schemas.ids import PathId
 from server.schemas.reward_models import RewardModelPublic
 
-router = APIRouter(prefix="/api/v1/reward-models", tags=["reward models"])
+router = APIRouter(
+    prefix="/api/v1/reward-models", tags=["reward models"], responses=error_responses(401, 403)
+)
 
 
 def to_public(row: RewardModel) -> RewardModelPublic:
@@ -33,7 +36,7 @@ def list_reward_models(session: SessionDep, _admin: AdminDep):
     return [to_public(row) for row in session.scalars(select(RewardModel).order_by(RewardModel.id))]
 
 
-@router.get("/{reward_model_id}", response_model=RewardModelPublic)
+@router.get("/{reward_model_id}", response_model=RewardModelPublic, responses=error_responses(404, 422))
 def get_reward_model(reward_model_id: PathId, session: SessionDep, _admin: AdminDep):
     row = session.get(RewardModel, reward_model_id)
     if row is None:
@@ -41,7 +44,12 @@ def get_reward_model(reward_model_id: PathId, session: SessionDep, _admin: Admin
     return to_public(row)
 
 
-@router.get("/{reward_model_id}/download", response_class=StreamingResponse)
+@router.get(
+    "/{reward_model_id}/download",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"application/zip": {}}, "description": "A zip of the reward model."}}
+    | error_responses(404, 409, 422, descriptions={409: "The reward model is not ready."}),
+)
 def download_reward_model(
     reward_model_id: PathId, session: SessionDep, store: ArtifactStoreDep, _admin: AdminDep
 ):
