@@ -94,6 +94,12 @@ class Settings(BaseSettings):
     login_lockout_seconds: int = Field(default=15 * 60, ge=1)
     """How long a locked username or address gets 429 (with ``Retry-After``), right password or not."""
 
+    torch_threads: int = Field(default=1, ge=1, le=256)
+    """Intra-op threads of torch in each worker process (PPO and RM updates). One thread per process
+    keeps a shared machine's cores for the simulator and the other workers: with two threads on 2
+    busy cores a HandOver PPO update took 3.5-4.9 s instead of about 0.1 s. Raise it on a
+    dedicated multi-core box."""
+
     lease_seconds: int = Field(default=10 * 60, ge=5)
     """How long a labeler holds a pair before it goes back to the queue."""
 

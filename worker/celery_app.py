@@ -6,6 +6,7 @@ import logging
 from typing import Any
 
 from celery import Celery, Task
+from celery.signals import worker_init, worker_process_init
 from kombu import Exchange, Queue
 
 from server.config import get_settings
@@ -58,3 +59,15 @@ def make_celery() -> Celery:
 
 
 app = make_celery()
+
+
+@worker_init.connect
+@worker_process_init.connect
+def limit_torch_threads(**_: Any) -> int:
+    """Set torch's intra-op threads to ``settings.torch_threads`` in the worker's main process (the
+    solo pool runs tasks there) and in every pool child; returns the number set."""
+    import torch
+
+    threads = get_settings().torch_threads
+    torch.set_num_threads(threads)
+    return threads
