@@ -1,0 +1,134 @@
+"""``dexprefs.services``: the real API and a worker start, answer and are gone afterwards; a
+process that dies at start is reported at once, with its log."""
+
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+
+import httpx
+import psutil
+import pytest
+
+from dexprefs import services
+from tests.conftest import ROOT, TEST_SECRET
+
+
+def _environment(tmp_path: Path, admin_password: str | None = None) -> dict[str, str]:
+    """Everything on files in ``tmp_path``: a migrated SQLite database (with an ``admin`` if
+    ``admin_password`` is given) and a SQLite broker and result backend."""
+    from server.config import Settings
+    from server.db.models import Role
+    from server.db.session import Database
+    from server.migrate import upgrade
+    from server.services.users import create_user
+
+    database = f"sqlite:///{tmp_path / 'dexprefs.sqlite'}"
+    upgrade(database)
+    if admin_password is not None:
+        db = Database(Settings(environment="test", database_url=database, secret_key=TEST_SECRET))
+        try:
+            with db.session() as session:
+                create_user(session, "admin", admin_password, Role.admin)
+        finally:
+            db.dispose()
+    return {
+        "DEXPREFS_ENVIRONMENT": "test",
+        "DEXPREFS_DATA_DIR": str(tmp_path / "data"),
+        "DEXPREFS_DATABASE_URL": database,
+        "DEXPREFS_BROKER_URL": f"sqla+sqlite:///{tmp_path / 'broker.sqlite'}",
+        "DEXPREFS_RESULT_BACKEND": f"db+sqlite:///{tmp_path / 'results.sqlite'}",
+        "DEXPREFS_ARTIFACTS_DIR": str(tmp_path / "artifacts"),
+        "DEXPREFS_SECRET_KEY": TEST_SECRET,
+    }
+
+
+def _wait_for_line(log: Path, text: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.exists() and text in log.read_text(errors="replace"):
+            return
+        time.sleep(0.5)
+    pytest.fail(f"{text!r} not in {log.name} after {timeout:g} s:\n{services.log_tail(log)}")
+
+
+def _children() -> set[int]:
+    """This process's child processes, zombies included (Celery renames its process title, so
+    the parent link is what finds a worker)."""
+    return {child.pid for child in psutil.Process().children(recursive=True)}
+
+
+def _alive(pid: int) -> bool:
+    """Running, not only a zombie: beat's process, orphaned when the worker exits, waits for
+    PID 1 to reap it."""
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_launched_serves_the_api_and_a_worker_and_leaves_nothing_running(tmp_path):
+    logs = tmp_path / "logs"
+    env = _environment(tmp_path, admin_password="launched-admin-pw")
+    before = _children()
+    with services.launched(
+        workers=1, beat_schedule=logs / "beat-schedule", env=env, log_dir=logs, cwd=ROOT, grace=20
+    ) as running:
+        health = httpx.get(running.base_url + "/healthz", timeout=10)
+        assert health.status_code == 200, health.text
+        # The variables reached the API: it knows the account made in this test's database.
+        form = {"username": "admin", "password": "launched-admin-pw"}
+        assert httpx.post(running.base_url + "/api/v1/auth/token", data=form, timeout=30).status_code == 200
+        # The worker (with beat, as asked) connected to that broker and is waiting for tasks.
+        _wait_for_line(logs / "worker-0.log", "ready.", 180)
+        assert "beat: Starting" in (logs / "worker-0.log").read_text()
+        assert "w0@" in (logs / "worker-0.log").read_text()
+        assert all(process.poll() is None for process in running.processes)
+        started = {process.pid for process in running.processes}
+        assert started <= _children() - before
+        family = _children() - before  # with the beat process the worker runs as its child
+        base_url = running.base_url
+
+    assert all(process.returncode is not None for process in running.processes)
+    assert _children() == before  # stopped and reaped
+    assert [pid for pid in family if _alive(pid)] == []  # no orphan left either
+    with pytest.raises(httpx.ConnectError):
+        httpx.get(base_url + "/healthz", timeout=5)
+
+
+def test_wait_healthy_fails_at_once_with_the_log_of_a_process_that_died(tmp_path):
+    log = tmp_path / "api.log"
+    port = services.free_port()
+    command = services.api_command(port, app="server.no_such_module:create_app")
+    process = services.spawn(command, log=log, cwd=ROOT)
+    started = time.monotonic()
+    with pytest.raises(services.ServiceError) as caught:
+        services.wait_healthy(f"http://127.0.0.1:{port}", 300, process, log=log)
+    # It returned because the process exited, long before the 300 s timeout.
+    assert time.monotonic() - started < 60
+    first, *rest = str(caught.value).splitlines()
+    assert first == f"the API server exited with {process.returncode}; see {log}"
+    assert process.returncode != 0
+    assert any("server.no_such_module" in line for line in rest)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_launched_stops_the_workers_when_the_api_cannot_start(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        env = _environment(tmp_path)
+        before = _children()
+        with (
+            pytest.raises(services.ServiceError, match="the API server exited with") as caught,
+            services.launched(port=port, env=env, log_dir=tmp_path, cwd=ROOT),
+        ):
+            pytest.fail("launched yielded although the port was taken")
+    assert "address already in use" in str(caught.value).lower()
+    assert (tmp_path / "worker-0.log").exists()  # the worker was started ...
+    assert _children() == before  # ... and is gone (stopped and reaped), like the API
