@@ -1,9 +1,9 @@
-"""Row ids as the API accepts them: 1 .. 2^53 - 1, in path, query and body alike; others get 422.
+"""Row ids as the API accepts them: 1 .. 2^31 - 1, in path, query and body alike; others get 422.
 
-2^53 - 1 is the largest integer that every JSON parser reads exactly (RFC 8259, section 6: a
-client that parses numbers as doubles, as JavaScript does, reads 2^63 - 1 and 2^63 + 1000 as the
-same number), so the documented bound means the same to every client. It is also far inside what
-SQLite and PostgreSQL can bind (2^63 - 1; a larger number was an OverflowError, a 500).
+That is the range of the id columns: ``INTEGER``, 32 bits on PostgreSQL (64 on SQLite). A larger
+id was a 500 there ("integer out of range"), and above 2^63 - 1 on SQLite too (OverflowError). The
+bound is also far inside the integers that every JSON parser reads exactly (2^53 - 1, RFC 8259
+section 6), so it means the same to a client that reads numbers as doubles.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Annotated
 from fastapi import Path, Query
 from pydantic import Field
 
-MAX_ID = 2**53 - 1
+MAX_ID = 2**31 - 1
 
 RowId = Annotated[int, Field(ge=1, le=MAX_ID)]
 """A row id in a request body."""

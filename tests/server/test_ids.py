@@ -1,4 +1,4 @@
-"""Ids outside 1 .. 2^53 - 1 get 422 naming the field on every route that takes one, never a 500."""
+"""Ids outside 1 .. 2^31 - 1 get 422 naming the field on every route that takes one, never a 500."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from server.schemas.ids import MAX_ID
 from server.security import create_access_token
 from tests.conftest import TEST_SECRET
 
-BAD_IDS = (MAX_ID + 1, 2**63, 10**30, 0, -1)
+BAD_IDS = (2**31, 2**63, 10**30, 0, -1)  # 2**31: one past PostgreSQL's INTEGER, a 500 there before
 
 
 def _id_routes() -> list[tuple[str, str, list[str]]]:
