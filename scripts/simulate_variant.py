@@ -7,7 +7,8 @@ key, except that dict values are merged into the dict already there. Two iterati
 teacher, a fresh embedded database and broker under `/tmp/dexprefs-variants/NAME` (removed first).
 Prints, per iteration: the RM's held-out accuracy (all pairs, within one policy, across policies),
 the teacher's preference on the eval batch, the criterion per policy set, and each fine-tuned
-policy against its parent. These are the runs behind the tables of `docs/results.md`.
+policy against its parent. These are the runs behind the tables of
+`docs/experiments/2026-12-14-loop-before-competent-originals/README.md`.
 """
 
 from __future__ import annotations

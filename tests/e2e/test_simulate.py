@@ -4,8 +4,9 @@ oracle teacher labelling through the HTTP API, two iterations with evaluation, a
 Iteration 2 fine-tunes with the RM-only objective of the paper's ablation (eq. rm_obj2, `r_HF -
 beta * log(pi / pi_original)`, beta 1), not the paper's `r_task + 0.2 c r_HF`: with originals this
 far from converged, the task term moves the policies further than the RM does, and under it the
-fine-tuned set came out worse on every criterion tried (docs/results.md). Without it, the RM's
-pull is what the criterion measures.
+fine-tuned set came out worse on every criterion tried
+(docs/experiments/2026-12-14-loop-before-competent-originals/README.md).
+Without it, the RM's pull is what the criterion measures.
 
 The teacher's criterion is finger spread (neighbouring fingers' flexion apart, less is better), a
 property of posture: the mean actions set it (they are position targets), so a policy can change

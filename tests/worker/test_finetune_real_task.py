@@ -43,8 +43,8 @@ jerkier (task: +8 to +14 % over the original); the rm_obj1 fine-tune holds about
 (kl_ablation, beta 1) the same budget ends below the original on every seed tried, by 0.4-1.7 %.
 Both rollouts draw the same noise (one generator seed), so the ratio compares the policies, not
 two noise draws. beta 1, not the module default 20: at 20 a change of r_HF over its whole range
-buys a log-ratio of 0.005, and the policy stays where it started (docs/results.md, "Without the
-task reward"). beta 0.1 was no better (0.979 / 0.989 / 0.982 / 1.005 of the original), nor 200
+buys a log-ratio of 0.005, and the policy stays where it started
+(docs/experiments/2026-12-14-loop-before-competent-originals/README.md, "Without the task reward"). beta 0.1 was no better (0.979 / 0.989 / 0.982 / 1.005 of the original), nor 200
 iterations at beta 1 (seeds 1-3: 0.993 / 0.983 / 0.991).
 
 Actuator effort (0.01 ||tau||^2 + 0.02 tau . qdot per step, sampled rollouts), seeds 0 / 1:
