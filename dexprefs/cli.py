@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import secrets
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -15,6 +14,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TransferSpeedColumn
 
+from dexprefs import services
 from dexprefs.iterations_cli import app as iteration_app
 from dexprefs.report_cli import app as report_app
 from dexprefs.teach_cli import teach
@@ -118,14 +118,7 @@ def worker(
     concurrency: Annotated[int, typer.Option()] = 1,
 ) -> None:
     """Run a Celery worker on the given queues."""
-    os.execvp(sys.executable, _worker_command(queues, concurrency))
-
-
-def _worker_command(queues: str, concurrency: int) -> list[str]:
-    return [
-        sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker",
-        "-Q", queues, "-c", str(concurrency), "--loglevel", "INFO", "--without-gossip", "--without-mingle",
-    ]  # fmt: skip
+    os.execvp(sys.executable, services.worker_command(queues, concurrency))
 
 
 @app.command()
@@ -141,45 +134,34 @@ def up(
     if demo:
         _run_demo_once(settings)
 
-    children = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "uvicorn",
-                "server.app:create_app",
-                "--factory",
-                "--host",
-                host,
-                "--port",
-                str(port),
-            ]
-        ),
-        subprocess.Popen(_worker_command("sim,train", 1)),
-    ]
-    console.print(f"\n[bold]DexPrefs is running at http://{host}:{port}/[/bold]  (API docs: /docs)")
-    console.print(password_note)
-    console.print("Ctrl-C stops the API and the worker.\n")
+    # SIGTERM unwinds like Ctrl-C: the API and the worker stop, and `up` exits 0. A second one
+    # is ignored so that it cannot cut the teardown short and leave a child behind.
+    def interrupt(*_args: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise KeyboardInterrupt
 
-    def stop(*_args: object) -> None:
-        for child in children:
-            if child.poll() is None:
-                child.send_signal(signal.SIGTERM)
-
-    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGTERM, interrupt)
+    launched: services.Launched | None = None
     try:
-        while all(child.poll() is None for child in children):
-            time.sleep(0.5)
+        with services.launched(
+            port=port,
+            host=host,
+            api_log_level=None,
+            pool=None,
+            worker_name=None,
+            grace=15,
+            accept=lambda _status: True,  # serving is enough: a broker that is down shows on /healthz
+        ) as launched:
+            console.print(f"\n[bold]DexPrefs is running at http://{host}:{port}/[/bold]  (API docs: /docs)")
+            console.print(password_note)
+            console.print("Ctrl-C stops the API and the worker.\n")
+            while all(child.poll() is None for child in launched.processes):
+                time.sleep(0.5)
     except KeyboardInterrupt:
         pass
-    finally:
-        stop()
-        for child in children:
-            try:
-                child.wait(15)
-            except subprocess.TimeoutExpired:
-                child.kill()
-    codes = [child.returncode for child in children]
+    except services.ServiceError as exc:
+        raise fail(str(exc)) from None
+    codes = [child.returncode for child in launched.processes] if launched is not None else []
     if any(code not in (0, -signal.SIGTERM, None) for code in codes):
         raise fail(f"a process exited with {codes}")
 
@@ -384,14 +366,7 @@ def simulate(
     With --server the admin password comes from DEXPREFS_ADMIN_PASSWORD and the teachers'
     from DEXPREFS_TEACHER_PASSWORD.
     """
-    from dexprefs.simulate import (
-        Api,
-        Simulation,
-        SimulationConfig,
-        SimulationError,
-        embedded_services,
-        free_port,
-    )
+    from dexprefs.simulate import Api, Simulation, SimulationConfig, SimulationError
     from dexprefs.teachers import ApiError, SpecError, TeacherError, login, parse_teacher_specs
 
     try:
@@ -425,10 +400,19 @@ def simulate(
             admin_name, admin_password, teacher_password = _simulation_accounts(settings)
             # SIGTERM unwinds like Ctrl-C, so the server and the workers started here stop too.
             signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
-            with embedded_services(out / "logs", free_port(), workers) as base_url:
-                console.print(f"server at {base_url}; logs in {out / 'logs'}")
-                run(base_url, admin_name, admin_password, teacher_password)
-    except (SimulationError, ApiError, TeacherError) as exc:
+            logs = out / "logs"
+            # Labels arrive through the API, which sends nothing per label: beat's poll is what
+            # notices a full batch, so a short one keeps the loop from idling 30 s per iteration.
+            poll = os.environ.get("DEXPREFS_ITERATION_POLL_SECONDS", "2")
+            with services.launched(
+                workers=workers,
+                beat_schedule=logs / "beat-schedule",
+                env={"DEXPREFS_ITERATION_POLL_SECONDS": poll},
+                log_dir=logs,
+            ) as launched:
+                console.print(f"server at {launched.base_url}; logs in {logs}")
+                run(launched.base_url, admin_name, admin_password, teacher_password)
+    except (SimulationError, ApiError, TeacherError, services.ServiceError) as exc:
         raise fail(str(exc)) from None
     console.print(f"wrote {out / 'summary.md'}, {out / 'summary.json'} and the plots")
 

@@ -1,7 +1,8 @@
 """``dexprefs simulate``: the whole loop without people, judged by the teachers' hidden criteria.
 
-It starts an API server and Celery workers on the configured database (or uses a running server),
-creates synthetic-teacher accounts, and runs N iterations end to end through the public HTTP API
+The command (``dexprefs/cli.py``) starts an API server and Celery workers on the configured
+database with ``dexprefs.services.launched`` (or uses a running server); this module creates
+synthetic-teacher accounts and runs N iterations end to end through the public HTTP API
 only: POST an iteration, let the teachers label its train batch, POST evaluate on every iteration
 that fine-tuned with an RM (the teachers label that batch too), wait for the RM and the analysis,
 then read the report and the preference export. What it writes to the report folder:
@@ -23,17 +24,12 @@ from __future__ import annotations
 
 import io
 import json
-import os
-import socket
-import subprocess
-import sys
 import threading
 import time
 import tomllib
 import zipfile
 from collections import defaultdict
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -94,81 +90,6 @@ class SimulationConfig:
             evaluate=dict(data.get("evaluate", {})),
             iteration_timeout_s=float(data.get("iteration_timeout_s", 3600.0)),
         )
-
-
-# --------------------------------------------------------------------------- server and workers
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@contextmanager
-def embedded_services(log_dir: Path, port: int, workers: int = 1) -> Iterator[str]:
-    """An API server and ``workers`` Celery worker processes (the first also runs beat) on the
-    configured settings; yields the base URL once ``/healthz`` answers."""
-    log_dir.mkdir(parents=True, exist_ok=True)
-    # Labels arrive through the API, which sends nothing per label: beat's poll is what notices a
-    # full batch, so a short one keeps an unattended loop from idling 30 s per iteration.
-    env = os.environ | {
-        "DEXPREFS_ITERATION_POLL_SECONDS": os.environ.get("DEXPREFS_ITERATION_POLL_SECONDS", "2")
-    }
-    api = [sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
-           "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"]  # fmt: skip
-    celery = [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", "sim,train",
-              "-c", "1", "--pool", "solo", "--without-gossip", "--without-mingle", "--loglevel", "INFO"]  # fmt: skip
-    processes: list[subprocess.Popen[bytes]] = []
-    logs = []
-    try:
-        for name, command in [
-            ("api", api),
-            *[
-                (
-                    f"worker-{i}",
-                    [
-                        *celery,
-                        "-n",
-                        f"w{i}@%h",
-                        *(["-B", "-s", str(log_dir / "beat-schedule")] if i == 0 else []),
-                    ],
-                )
-                for i in range(workers)
-            ],
-        ]:
-            log = open(log_dir / f"{name}.log", "ab")  # noqa: SIM115  (closed below)
-            logs.append(log)
-            processes.append(subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT))
-        base_url = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 120
-        while True:
-            if processes[0].poll() is not None:
-                raise SimulationError(
-                    f"the API server exited with {processes[0].returncode}; see {log_dir / 'api.log'}"
-                )
-            try:
-                if httpx.get(base_url + "/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise SimulationError(
-                    f"the API server did not answer /healthz in 120 s; see {log_dir / 'api.log'}"
-                )
-            time.sleep(0.5)
-        yield base_url
-    finally:
-        for process in processes:
-            if process.poll() is None:
-                process.terminate()
-        for process in processes:
-            try:
-                process.wait(30)
-            except subprocess.TimeoutExpired:
-                process.kill()
-        for log in logs:
-            log.close()
 
 
 class Api:
