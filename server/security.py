@@ -80,4 +80,5 @@ def sign_media_path(path: str, secret: str, seconds: int) -> str:
 def verify_media_signature(path: str, expires: int, signature: str, secret: str) -> bool:
     if expires < time.time():
         return False
-    return hmac.compare_digest(_media_signature(path, expires, secret), signature)
+    # Bytes, because compare_digest raises TypeError for a str with non-ASCII characters (a 500).
+    return hmac.compare_digest(_media_signature(path, expires, secret).encode(), signature.encode())

@@ -22,6 +22,7 @@ def test_tampered_missing_or_escaping_media_paths_are_refused(client, admin, upl
     path, query = detail["video_url"].split("?")
     assert client.get(path).status_code == 401
     assert client.get(f"{path}?{query.replace('sig=', 'sig=0')}").status_code == 403
+    assert client.get(f"{path}?{query.replace('sig=', 'sig=%C3%85%0A')}").status_code == 403  # was a 500
     other = path.replace(f"/{trajectory}/", f"/{trajectory + 1}/")
     assert client.get(f"{other}?{query}").status_code == 403
     assert client.get(path, headers=admin.headers).status_code == 200  # admins need no signature
