@@ -5,11 +5,13 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict
 
 
 class FieldError(BaseModel):
     """One problem found by request validation."""
+
+    model_config = ConfigDict(use_attribute_docstrings=True)
 
     loc: list[str | int]
     """Where: the part of the request (``body``, ``query``, ``path``, ``header``, ``cookie``), then
@@ -23,10 +25,12 @@ class FieldError(BaseModel):
 class ErrorResponse(BaseModel):
     """The body of every 4xx and 5xx answer of the API (except ``/healthz``'s 503, a ``Health``)."""
 
+    model_config = ConfigDict(use_attribute_docstrings=True)
+
     detail: str
     """What is wrong, in one line that names the field; for a request that fails validation, its
     problems as ``loc: msg`` joined by ``; ``."""
-    errors: list[FieldError] = Field(default_factory=list)
+    errors: list[FieldError]
     """Request validation (422): each problem apart, for programs; empty for every other error."""
 
 

@@ -4,7 +4,8 @@ valid data refused, invalid data accepted, auth ignored, ...) find nothing.
 
 Bounded for CI on two slow cores: ``MAX_EXAMPLES`` generated cases per operation in the fuzzing
 phase (the coverage phase adds its boundary and negative cases), a fixed seed so a run can be
-replayed (``DEXPREFS_SCHEMATHESIS_SEED`` picks another), and a timeout per request.
+replayed, and a timeout per request. ``DEXPREFS_SCHEMATHESIS_SEED`` and
+``DEXPREFS_SCHEMATHESIS_EXAMPLES`` pick other inputs and more of them, to search further by hand.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import pytest
 pytestmark = pytest.mark.slow
 
 SCHEMATHESIS = Path(sys.executable).with_name("schemathesis")
-MAX_EXAMPLES = 25
+MAX_EXAMPLES = int(os.environ.get("DEXPREFS_SCHEMATHESIS_EXAMPLES", "25"))
 SEED = int(os.environ.get("DEXPREFS_SCHEMATHESIS_SEED", "20261218"))
 RUN_TIMEOUT_SECONDS = 240
 
