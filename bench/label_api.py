@@ -26,8 +26,6 @@ import json
 import os
 import random
 import shutil
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -44,6 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.lib.seeding import PASSWORD, seed  # noqa: E402
+from dexprefs import services  # noqa: E402
 from server.migrate import upgrade  # noqa: E402
 from server.security import create_access_token  # noqa: E402
 
@@ -51,12 +50,6 @@ SECRET = "bench-" + "k" * 40
 PG_ADMIN_URL = os.environ.get(
     "DEXPREFS_BENCH_PG_URL", "postgresql+psycopg://postgres@127.0.0.1:55432/postgres"
 )
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 async def login(http: httpx.AsyncClient, name: str) -> dict[str, str]:
@@ -155,40 +148,31 @@ async def load(
         await asyncio.gather(*(http.aclose() for http in https))
 
 
-def serve(app: list[str], env: dict[str, str], workers: int) -> tuple[subprocess.Popen, str]:
-    port = free_port()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", *app, "--port", str(port), "--workers", str(workers),
-         "--log-level", "warning", "--no-access-log", "--timeout-keep-alive", "60"],
-        cwd=ROOT, env=env,
-    )  # fmt: skip
+def serve(app: str, env: dict[str, str], workers: int, factory: bool = False) -> tuple[services.Process, str]:
+    """``app`` served by ``workers`` uvicorn processes on a free port, once ``/healthz`` is 200."""
+    port = services.free_port()
+    extra = ("--no-access-log", "--timeout-keep-alive", "60")
+    command = services.api_command(
+        port, app=app, factory=factory, workers=workers, log_level="warning", extra=extra
+    )
+    server = services.spawn(command, env=env, cwd=ROOT)
     base = f"http://127.0.0.1:{port}"
-    for _ in range(300):
-        try:
-            if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                break
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    return server, base
-
-
-def stop(server: subprocess.Popen) -> None:
-    server.terminate()
     try:
-        server.wait(20)
-    except subprocess.TimeoutExpired:
-        server.kill()  # a graceful stop waits for keep-alive connections; never leave it behind
-        server.wait()
+        services.wait_healthy(base, 60, server, name=app)
+    except services.ServiceError:
+        services.stop(server)
+        raise
+    return server, base
 
 
 def run_baseline(clients: int, seconds: float, workers: int, rate: float) -> tuple[Load, Load]:
     env = os.environ | {"DEXPREFS_SECRET_KEY": SECRET}
-    server, base = serve(["bench.lib.noop_label_server:app"], env, workers)
+    server, base = serve("bench.lib.noop_label_server:app", env, workers)
     try:
         tokens = [create_access_token(i + 1, SECRET, 60)[0] for i in range(clients)]
         saturated, paced = asyncio.run(load(base, tokens, seconds, rate, None))
     finally:
-        stop(server)
+        services.stop(server, grace=20)
     print(f"{'no-op':10s} clients={clients} workers={workers}: saturated {saturated.line()}", flush=True)
     print(f"{'':10s} paced at {rate:g} labels/s: {paced.line()}", flush=True)
     return saturated, paced
@@ -226,11 +210,11 @@ def run_one(kind: str, clients: int, seconds: float, workers: int, rate: float) 
         "DEXPREFS_SECRET_KEY": SECRET,
         "DEXPREFS_ENVIRONMENT": "test",
     }
-    server, base = serve(["server.app:create_app", "--factory"], env, workers)
+    server, base = serve(services.API_APP, env, workers, factory=True)
     try:
         saturated, paced = asyncio.run(load(base, tokens, seconds, rate, seeded.labeler_names[0]))
     finally:
-        stop(server)
+        services.stop(server, grace=20)
         if drop:
             drop()
         shutil.rmtree(tmp, ignore_errors=True)

@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import av
 import numpy as np
@@ -27,6 +27,9 @@ from sqlalchemy.engine import make_url
 
 from dexprefs import services
 from dexprefs.services import free_port
+
+if TYPE_CHECKING:
+    from server.config import Settings
 
 ROOT = Path(__file__).resolve().parent.parent
 PG_URL = os.environ.get("DEXPREFS_TEST_DATABASE_URL")
@@ -263,19 +266,25 @@ class LiveServer:
             services.stop(self.process, grace=10)
 
 
+def settings_variables(settings: Settings) -> dict[str, str]:
+    """The ``DEXPREFS_*`` variables that point a process at ``settings``' database, broker,
+    result backend, artifacts and secret: what a server or worker started by a test needs."""
+    return {
+        "DEXPREFS_DATABASE_URL": settings.database_url,
+        "DEXPREFS_BROKER_URL": settings.broker_url,
+        "DEXPREFS_RESULT_BACKEND": settings.result_backend,
+        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
+        "DEXPREFS_SECRET_KEY": settings.secret_key,
+    }
+
+
 @pytest.fixture
 def settings_env(settings, monkeypatch) -> Iterator[None]:
     """The test's settings as ``DEXPREFS_*`` variables, for code that reads ``get_settings()``
     (the CLI, Celery tasks called directly); its cache is cleared before and after."""
     from server.config import get_settings
 
-    for key, value in {
-        "DEXPREFS_DATABASE_URL": settings.database_url,
-        "DEXPREFS_BROKER_URL": settings.broker_url,
-        "DEXPREFS_RESULT_BACKEND": settings.result_backend,
-        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
-        "DEXPREFS_SECRET_KEY": settings.secret_key,
-    }.items():
+    for key, value in settings_variables(settings).items():
         monkeypatch.setenv(key, value)
     get_settings.cache_clear()
     yield
@@ -286,13 +295,10 @@ def settings_env(settings, monkeypatch) -> Iterator[None]:
 def live_server(settings) -> Iterator[LiveServer]:
     """A real uvicorn process on the test database (for concurrency, kill and browser tests)."""
     port = free_port()
-    env = os.environ | {
+    env = {
+        **os.environ,
+        **settings_variables(settings),
         "DEXPREFS_ENVIRONMENT": "test",
-        "DEXPREFS_DATABASE_URL": settings.database_url,
-        "DEXPREFS_BROKER_URL": settings.broker_url,
-        "DEXPREFS_RESULT_BACKEND": settings.result_backend,
-        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
-        "DEXPREFS_SECRET_KEY": settings.secret_key,
         "DEXPREFS_LEASE_SECONDS": str(settings.lease_seconds),
         "DEXPREFS_REPEAT_FRACTION": str(settings.repeat_fraction),
         "DEXPREFS_REPEAT_DELAY_SECONDS": str(settings.repeat_delay_seconds),

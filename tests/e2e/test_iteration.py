@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 import time
 import uuid
 from datetime import datetime
@@ -15,7 +13,8 @@ from datetime import datetime
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.conftest import BROKER_URL, ROOT
+from dexprefs import services
+from tests.conftest import BROKER_URL, ROOT, settings_variables
 
 TINY_PPO = {
     "num_envs": 8,
@@ -69,37 +68,13 @@ def _environment(settings, tmp_path, **extra):
     broker = f"sqla+sqlite:///{tmp_path / 'broker.sqlite'}"
     backend = f"db+sqlite:///{tmp_path / 'results.sqlite'}"
     live = settings.model_copy(update={"broker_url": broker, "result_backend": backend})
-    env = os.environ | {
-        "DEXPREFS_DATABASE_URL": settings.database_url,
-        "DEXPREFS_BROKER_URL": broker,
-        "DEXPREFS_RESULT_BACKEND": backend,
-        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
-        "DEXPREFS_SECRET_KEY": settings.secret_key,
-        "DEXPREFS_ITERATION_POLL_SECONDS": "2",
-        **extra,
-    }
+    env = {**os.environ, **settings_variables(live), "DEXPREFS_ITERATION_POLL_SECONDS": "2", **extra}
     return live, env
 
 
-def _celery(env, log, *args):
-    command = [sys.executable, "-m", "celery", "-A", "worker.celery_app", *args]
-    with open(log, "ab") as out:
-        return subprocess.Popen(command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
-
-
-WORKER = ("worker", "-Q", "sim,train", "-c", "1", "--pool", "solo", "--without-gossip", "--without-mingle",
-          "--loglevel", "INFO")  # fmt: skip
-
-
-def _stop(*processes):
-    for process in processes:
-        if process.poll() is None:
-            process.terminate()
-    for process in processes:
-        try:
-            process.wait(20)
-        except subprocess.TimeoutExpired:
-            process.kill()
+def _worker(env, log, queues="sim,train", **options):
+    """A solo-pool worker process (options as for ``worker_command``), output appended to ``log``."""
+    return services.spawn(services.worker_command(queues, pool="solo", **options), env=env, log=log, cwd=ROOT)
 
 
 def _one_iteration_and_the_start_of_the_next(client, admin, labeler, log):
@@ -160,14 +135,14 @@ def test_a_tiny_iteration_runs_to_done_and_the_next_one_starts(settings, make_us
     # when the worker commits in between.
     labeler = make_user("labeler")
     log = tmp_path / "worker.log"
-    worker = _celery(env, log, *WORKER, "-B", "-s", str(tmp_path / "beat-schedule"))
+    worker = _worker(env, log, beat_schedule=tmp_path / "beat-schedule")
     app = create_app(live)
     try:
         with TestClient(app) as client:
             _one_iteration_and_the_start_of_the_next(client, admin, labeler, log)
     finally:
         app.state.db.dispose()
-        _stop(worker)
+        services.stop(worker, grace=20)
 
 
 @pytest.mark.slow
@@ -186,10 +161,8 @@ def test_the_same_iteration_on_redis_with_a_sim_worker_and_a_train_worker(
     _purge(BROKER_URL)
     labeler = make_user("labeler")
     sim_log, train_log = tmp_path / "sim-worker.log", tmp_path / "train-worker.log"
-    queue_worker = [a for a in WORKER if a not in ("-Q", "sim,train")]
-    sim_worker = _celery(env, sim_log, *queue_worker, "-Q", "sim", "-n", "sim@%h", "-B",
-                         "-s", str(tmp_path / "beat-schedule"))  # fmt: skip
-    train_worker = _celery(env, train_log, *queue_worker, "-Q", "train", "-n", "train@%h")
+    sim_worker = _worker(env, sim_log, "sim", name="sim@%h", beat_schedule=tmp_path / "beat-schedule")
+    train_worker = _worker(env, train_log, "train", name="train@%h")
     app = create_app(live)
     try:
         with TestClient(app) as client:
@@ -201,7 +174,7 @@ def test_the_same_iteration_on_redis_with_a_sim_worker_and_a_train_worker(
         assert "ppo.train_policy[" not in sim_text and "sim.render_trajectory[" not in train_text
     finally:
         app.state.db.dispose()
-        _stop(sim_worker, train_worker)
+        services.stop(sim_worker, train_worker, grace=20)
 
 
 @pytest.mark.slow
@@ -212,8 +185,8 @@ def test_a_worker_killed_during_ppo_leaves_the_job_to_be_sent_again(settings, ma
     live, env = _environment(settings, tmp_path, DEXPREFS_STALE_JOB_SECONDS="12")
     labeler = make_user("labeler")
     log = tmp_path / "worker.log"
-    beat = _celery(env, log, "beat", "-s", str(tmp_path / "beat-schedule"), "--loglevel", "INFO")
-    first = _celery(env, log, *WORKER)
+    beat = services.spawn(services.beat_command(tmp_path / "beat-schedule"), env=env, log=log, cwd=ROOT)
+    first = _worker(env, log)
     second = None
     app = create_app(live)
     # Long enough (a few seconds) that the kill lands mid-run; checkpoints every 4 to resume from.
@@ -235,7 +208,7 @@ def test_a_worker_killed_during_ppo_leaves_the_job_to_be_sent_again(settings, ma
             first.wait(10)
             job = client.get(f"/api/v1/iterations/{iteration_id}", headers=admin.headers).json()["jobs"]
             assert next(j for j in job if j["id"] == killed["id"])["status"] == "running"  # left behind
-            second = _celery(env, log, *WORKER)
+            second = _worker(env, log)
 
             labeling = lambda d: d["phase"] == "labeling"  # noqa: E731
             detail = _wait(client, admin.headers, iteration_id, labeling, 180, log)
@@ -251,4 +224,4 @@ def test_a_worker_killed_during_ppo_leaves_the_job_to_be_sent_again(settings, ma
             assert all(j["status"] == "succeeded" for j in detail["jobs"])
     finally:
         app.state.db.dispose()
-        _stop(*(p for p in (second, first, beat) if p is not None))
+        services.stop(*(p for p in (second, first, beat) if p is not None), grace=20)

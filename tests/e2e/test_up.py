@@ -6,35 +6,30 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
+from dexprefs import services
 from server.jobs import celery_client
 from server.migrate import head_revision
-from tests.conftest import free_port
 
 pytestmark = pytest.mark.slow
 
 
 def test_up_serves_demo_videos_and_runs_a_worker(tmp_path: Path):
-    port = free_port()
+    port = services.free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("DEXPREFS_")}
     env |= {"DEXPREFS_DEMO_SEEDS_PER_TASK": "2", "DEXPREFS_DEMO_MAX_STEPS": "15"}
     command = [sys.executable, "-m", "dexprefs.cli", "up", "--port", str(port)]
     up = subprocess.Popen(command, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 240
-        while time.monotonic() < deadline:
-            assert up.poll() is None, f"dexprefs up exited early: {up.stderr.read()}"
-            try:
-                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.5)
+        try:
+            services.wait_healthy(base, 240, up, name="dexprefs up")
+        except services.ServiceError as exc:
+            pytest.fail(f"{exc}\n{up.stderr.read() if up.poll() is not None else ''}")
         health = httpx.get(f"{base}/healthz").json()
         assert health["database"]["detail"].startswith("sqlite") and health["broker"]["detail"].startswith(
             "sqla+sqlite"

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 
 import pytest
 
+from dexprefs import services
 from server.jobs import celery_client, queue_for
 from server.migrate import head_revision
-from tests.conftest import BROKER_URL, ROOT
+from tests.conftest import BROKER_URL, ROOT, settings_variables
 
 
 @pytest.mark.slow
@@ -20,16 +19,9 @@ def test_worker_answers_a_task_sent_by_name(settings, tmp_path):
     else:
         broker = BROKER_URL
     backend = f"db+sqlite:///{tmp_path / 'results.sqlite'}"
-    env = os.environ | {
-        "DEXPREFS_DATABASE_URL": settings.database_url,
-        "DEXPREFS_BROKER_URL": broker,
-        "DEXPREFS_RESULT_BACKEND": backend,
-        "DEXPREFS_ARTIFACTS_DIR": str(settings.artifacts_dir),
-        "DEXPREFS_SECRET_KEY": settings.secret_key,
-    }
-    command = [sys.executable, "-m", "celery", "-A", "worker.celery_app", "worker", "-Q", "sim,train", "-c", "1",
-               "--pool", "solo", "--without-gossip", "--without-mingle", "--loglevel", "WARNING"]  # fmt: skip
-    worker = subprocess.Popen(command, cwd=ROOT, env=env)
+    live = settings.model_copy(update={"broker_url": broker, "result_backend": backend})
+    env = os.environ | settings_variables(live)
+    worker = services.spawn(services.worker_command(pool="solo", loglevel="WARNING"), env=env, cwd=ROOT)
     try:
         client = celery_client(broker, backend)
         result = client.send_task("system.ping", queue=queue_for("system.ping"), routing_key="sim")
@@ -37,5 +29,4 @@ def test_worker_answers_a_task_sent_by_name(settings, tmp_path):
         assert answer["schema"] == head_revision()
         assert answer["pid"] == worker.pid
     finally:
-        worker.terminate()
-        worker.wait(20)
+        services.stop(worker, grace=20)
