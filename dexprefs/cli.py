@@ -149,6 +149,9 @@ def up(
             api_log_level=None,
             pool=None,
             worker_name=None,
+            # Labels arrive through the API, which sends nothing per label: beat's periodic tick is
+            # what moves an iteration on once its batch is labelled.
+            beat_schedule=settings.data_dir / "beat-schedule",
             grace=15,
             accept=lambda _status: True,  # serving is enough: a broker that is down shows on /healthz
         ) as launched:

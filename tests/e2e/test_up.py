@@ -51,6 +51,8 @@ def test_up_serves_demo_videos_and_runs_a_worker(tmp_path: Path):
         )
         answer = client.send_task("system.ping", queue="sim", routing_key="sim").get(timeout=90)
         assert answer["schema"] == head_revision()
+        # The worker runs beat too: its tick is what moves an iteration on once labels are in.
+        assert list((tmp_path / "var").glob("beat-schedule*")), "no beat schedule: the worker runs no beat"
     finally:
         up.send_signal(signal.SIGTERM)
         try:
