@@ -33,8 +33,8 @@ RUN_TIMEOUT_SECONDS = 240
 #   either order) or pair a trajectory with itself, gold_preferred has one entry per pair;
 # - POST /api/v1/iterations: parent_id must name a done iteration with the tasks, and it excludes
 #   from_scratch; ppo / rm / finetune fields are checked against the worker's configs;
-# - POST /api/v1/trajectories: the arrays must be an .npz with the contract's arrays and shapes,
-#   the video an MP4 or WebM file.
+# - POST /api/v1/trajectories: the arrays must be an .npz with the contract's arrays, shapes and
+#   ranges, the video a playable MP4 or WebM clip with one frame per step at fps.
 CONFIG = """
 [[operations]]
 include-name = ["POST /api/v1/batches", "POST /api/v1/iterations", "POST /api/v1/trajectories"]
