@@ -63,6 +63,7 @@ class PPOOverrides(_Overrides):
     actor_hidden: Hidden | None = None
     critic_hidden: Hidden | None = None
     init_noise_std: Annotated[float, Field(gt=0, le=10)] | None = None
+    final_noise_std: Annotated[float, Field(gt=0, le=10)] | None = None
     obs_clip: Annotated[float, Field(gt=0, le=1000)] | None = None
     normalize_obs: StrictBool | None = None
     variant: Literal["none", "entropy", "diversity"] | None = None

@@ -259,3 +259,29 @@ def test_anneal_lr_falls_linearly_over_the_budget_and_follows_an_extended_one(
     assert [m["lr"] for m in more.metrics] == pytest.approx([1e-3 * (1 - k / 20) for k in range(10, 20)])
     with pytest.raises(ValueError, match="anneal_lr needs adaptive_lr=False"):
         PPOConfig(anneal_lr=True)
+
+
+def test_a_noise_std_schedule_sets_the_std_each_iteration_and_survives_resume(
+    tmp_path: Path, toy_factory
+) -> None:  # type: ignore[no-untyped-def]
+    import dataclasses
+    import math
+
+    cfg = tiny(init_noise_std=0.8, final_noise_std=0.1, total_iterations=8, checkpoint_every=4)
+    first = train_policy(cfg, tmp_path, env_factory=toy_factory)
+    # log-linear from 0.8 at iteration 1 to 0.1 at iteration 8, the same in every action dimension
+    expected = [0.8 * (0.1 / 0.8) ** (k / 7) for k in range(8)]
+    assert [m["action_std"] for m in first.metrics] == pytest.approx(expected, rel=1e-5)
+    assert torch.allclose(first.agent.log_std, torch.full_like(first.agent.log_std, math.log(0.1)))
+    # A learned std moves under the same updates; the scheduled one only follows the schedule.
+    learned = train_policy(
+        tiny(total_iterations=8, checkpoint_every=4), tmp_path / "learned", env_factory=toy_factory
+    )
+    assert learned.metrics[-1]["action_std"] != pytest.approx(0.8, abs=1e-6)
+    # Resumed with a longer budget, the schedule is recomputed over the new total.
+    more = train_policy(dataclasses.replace(cfg, total_iterations=16), tmp_path, env_factory=toy_factory)
+    assert [m["action_std"] for m in more.metrics] == pytest.approx(
+        [0.8 * (0.1 / 0.8) ** (k / 15) for k in range(8, 16)], rel=1e-5
+    )
+    with pytest.raises(ValueError, match="final_noise_std must be > 0"):
+        PPOConfig(final_noise_std=0.0)

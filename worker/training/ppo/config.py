@@ -83,6 +83,12 @@ class PPOConfig:
     """Critic MLP hidden sizes (ELU)."""
     init_noise_std: float = 0.8
     """Initial action std; the state-independent log-std starts at log(init_noise_std)."""
+    final_noise_std: float | None = None
+    """None: the log-std is a learned parameter. A value: the std is not learned but falls
+    log-linearly from `init_noise_std` at the first iteration to this at the last
+    (`losses.scheduled_log_std`), so that the mean action, which evaluation and trajectory
+    collection use, ends as the policy PPO trained. A fine-tune from a checkpoint with a schedule
+    restarts it at `init_noise_std`."""
 
     # --- observations ---
     obs_clip: float = 5.0
@@ -117,6 +123,8 @@ class PPOConfig:
             raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
         if self.anneal_lr and self.adaptive_lr:
             raise ValueError("anneal_lr needs adaptive_lr=False (the adaptive schedule sets lr itself)")
+        if self.init_noise_std <= 0 or (self.final_noise_std is not None and self.final_noise_std <= 0):
+            raise ValueError("init_noise_std and final_noise_std must be > 0")
         if (self.num_envs * self.rollout_steps) % self.num_minibatches:
             raise ValueError("num_envs * rollout_steps must be divisible by num_minibatches")
 

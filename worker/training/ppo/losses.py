@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -76,6 +77,20 @@ def adapt_learning_rate(lr: float, kl: float, desired_kl: float, lr_min: float, 
 def annealed_learning_rate(initial: float, iteration: int, total_iterations: int) -> float:
     """lr of iteration k (1-based) of K: initial * (1 - (k - 1) / K), from `initial` down to initial / K."""
     return initial * (1.0 - (iteration - 1) / total_iterations)
+
+
+def scheduled_log_std(initial_std: float, final_std: float, iteration: int, total_iterations: int) -> float:
+    """log sigma of iteration k (1-based) of K on a log-linear schedule:
+
+        log sigma_k = log sigma_0 + (k - 1) / (K - 1) * (log sigma_K - log sigma_0),
+
+    from `initial_std` at k = 1 to `final_std` at k = K (K = 1: `initial_std`); a scalar shared by
+    every action dimension of the state-independent std."""
+    start, end = math.log(initial_std), math.log(final_std)
+    if total_iterations <= 1:
+        return start
+    fraction = min(max((iteration - 1) / (total_iterations - 1), 0.0), 1.0)
+    return start + fraction * (end - start)
 
 
 def guarded_pole_term(log_p: torch.Tensor, delta: float) -> torch.Tensor:

@@ -42,6 +42,7 @@ from worker.training.ppo.losses import (
     diversity_loss,
     freeze,
     gaussian_kl,
+    scheduled_log_std,
     value_loss,
 )
 from worker.training.ppo.networks import Agent, agent_from_config
@@ -169,6 +170,13 @@ def train_policy(
             lr = annealed_learning_rate(cfg.learning_rate, iteration, cfg.total_iterations)
             for group in optimizer.param_groups:
                 group["lr"] = lr
+        if cfg.final_noise_std is not None:
+            with torch.no_grad():
+                agent.log_std.fill_(
+                    scheduled_log_std(
+                        cfg.init_noise_std, cfg.final_noise_std, iteration, cfg.total_iterations
+                    )
+                )
         episodes_finished = 0
         reward_terms: dict[str, list[float]] = {}
 
@@ -262,6 +270,8 @@ def train_policy(
 
                 optimizer.zero_grad()
                 loss.backward()
+                if cfg.final_noise_std is not None:
+                    agent.log_std.grad = None  # the schedule sets it; Adam skips a parameter without grad
                 torch.nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
                 optimizer.step()
 
