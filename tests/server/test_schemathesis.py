@@ -24,7 +24,7 @@ pytestmark = pytest.mark.slow
 SCHEMATHESIS = Path(sys.executable).with_name("schemathesis")
 MAX_EXAMPLES = int(os.environ.get("DEXPREFS_SCHEMATHESIS_EXAMPLES", "25"))
 SEED = int(os.environ.get("DEXPREFS_SCHEMATHESIS_SEED", "20261218"))
-RUN_TIMEOUT_SECONDS = 240
+RUN_TIMEOUT_SECONDS = max(240, 8 * MAX_EXAMPLES)
 
 # positive_data_acceptance sends bodies that the schema allows and expects them to be taken. These
 # operations refuse some such bodies with 422 because of a rule that JSON Schema cannot state, so 422
