@@ -4,6 +4,14 @@ A lease row is unique per pair. Acquiring is ``INSERT .. ON CONFLICT (pair_id) D
 the old lease expired RETURNING id``: of two labelers racing for one pair exactly one gets a row
 back, on SQLite and on PostgreSQL, with no table lock.
 
+Lock order on PostgreSQL: a transaction that writes a pair's row and its lease row locks the pair
+first. Next-pair locks its candidate pairs (``FOR UPDATE SKIP LOCKED``) and then upserts one
+lease; a submission counts the label off the pair (``UPDATE pair``) and then deletes its lease.
+Renewing a held lease and handing one back lock the lease row alone; batches and repeat pairs
+only insert new pair rows, and no other path writes either table. A submission that deleted the
+lease first deadlocked with a next-pair that had locked the pair the moment its lease lapsed and
+then waited for the lease row.
+
 These are the statements of the labeling hot path (every next-pair and every label runs them), so
 they are Core statements built once, at import, with bound parameters: building a statement
 costs more Python than SQLAlchemy's cached compilation and the SQL together (profiled: about
@@ -75,8 +83,9 @@ _HELD_BY = (
 
 _EXTEND = (
     update(lease_table)
-    .where(lease_table.c.pair_id == bindparam("p_id"))
+    .where(lease_table.c.pair_id == bindparam("p_id"), lease_table.c.labeler_id == bindparam("l_id"))
     .values(expires_at=bindparam("expires_at"))
+    .returning(lease_table.c.id)
 )
 
 _PAIR_BY_ID = select(*PAIR_COLUMNS).where(pair_table.c.id == bindparam("pair_id"))
@@ -172,8 +181,12 @@ def held_by(
     return None if row is None else (row[0], row[1])
 
 
-def extend(session: Session, pair_id: int, expires_at: datetime) -> None:
-    session.connection().execute(_EXTEND, {"p_id": pair_id, "expires_at": expires_at})
+def extend(session: Session, pair_id: int, labeler_id: int, expires_at: datetime) -> bool:
+    """Renew the labeler's lease on the pair; False when it is no longer theirs: on PostgreSQL a
+    concurrent submission or release may delete it, or another labeler take it over once it
+    lapsed, between :func:`held_by` and this statement."""
+    params = {"p_id": pair_id, "l_id": labeler_id, "expires_at": expires_at}
+    return session.connection().execute(_EXTEND, params).first() is not None
 
 
 def queued_pair(session: Session, pair_id: int) -> QueuedPair | None:

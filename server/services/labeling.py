@@ -60,10 +60,13 @@ def next_pair(
     held = leases_repo.held_by(session, labeler_id, now, exclude)
     if held is not None:
         pair_id, left = held
-        leases_repo.extend(session, pair_id, expires_at)
-        pair = leases_repo.queued_pair(session, pair_id)
-        assert pair is not None
-        return _commit_leased(session, pair, left, expires_at)
+        # A lease gone by the time it is renewed (the labeler's own answer or release committed
+        # in between, or another labeler took it over once it lapsed) must not be served as
+        # held: the queue below decides instead.
+        if leases_repo.extend(session, pair_id, labeler_id, expires_at):
+            pair = leases_repo.queued_pair(session, pair_id)
+            assert pair is not None
+            return _commit_leased(session, pair, left, expires_at)
 
     for _ in range(ACQUIRE_ROUNDS):
         candidates = leases_repo.candidate_pairs(session, labeler_id, now, CANDIDATES_PER_TRY, exclude)
@@ -134,10 +137,15 @@ def submit_label(
     ``repeat_fraction`` the pair is queued again for this labeler alone, after a delay, to measure
     self-consistency.
 
-    The common case, a labeler answering the pair they hold, is three statements: delete the
-    lease (which proves it was theirs and unexpired), count the label off the pair, insert the
+    The common case, a labeler answering the pair they hold, is three statements: count the
+    label off the pair, delete the lease (which proves it was theirs and unexpired), insert the
     label. Anything else (a repeated ``client_token``, no lease, a full pair) rolls that back and
     is explained by :func:`_refusal`.
+
+    The pair row is written before the lease row because next-pair locks them in that order
+    (its candidates ``FOR UPDATE SKIP LOCKED``, then the lease upsert): taking the lease first
+    deadlocked with a next-pair that picked the pair up the moment its lease lapsed, each
+    waiting for the row the other held (see :mod:`server.repositories.leases`).
     """
     rng = rng or random.SystemRandom()
     begin_write(session)
@@ -173,13 +181,14 @@ class _Stored:
 
 
 def _store_if_leased(session: Session, labeler_id: int, body: LabelCreate, now: datetime) -> _Stored | None:
-    """The label stored (not committed), or None when the labeler holds no unexpired lease on the
-    pair or the pair is full; then the caller rolls back whatever this did."""
-    left = leases_repo.release_mine(session, body.pair_id, labeler_id, now)
-    if left is None:
-        return None
+    """The label stored (not committed), or None when the pair is full or the labeler holds no
+    unexpired lease on it; then the caller rolls back whatever this did."""
+    # Pair first, then lease: the lock order of every transaction that writes both.
     pair = labels_repo.count_one_more(session, body.pair_id)
     if pair is None:
+        return None
+    left = leases_repo.release_mine(session, body.pair_id, labeler_id, now)
+    if left is None:
         return None
     right = pair.trajectory_b_id if left == pair.trajectory_a_id else pair.trajectory_a_id
     preferred = {Choice.not_sure: None, Choice.left: left, Choice.right: right}[body.choice]
