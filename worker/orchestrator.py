@@ -8,8 +8,8 @@ the Celery messages only after that transaction committed, so running it twice, 
 creates nothing twice.
 
 Phases: ``training_policies`` (Alg. 1: one policy after the other within a task, tasks side by
-side) -> ``collecting`` (the last kept checkpoint of each policy, else its last checkpoint,
-recorded) -> ``rendering`` -> ``labeling`` (a train batch of cross-policy pairs of the same task)
+side) -> ``collecting`` (the last kept checkpoint of each policy, else its best evaluated one,
+else its last, recorded) -> ``rendering`` -> ``labeling`` (a train batch of cross-policy pairs of the same task)
 -> ``training_rm`` -> ``done``.
 
 ``reap_stale_jobs`` is the reaper: a ``running`` job whose heartbeat is older than
@@ -32,7 +32,16 @@ from sqlalchemy import and_, or_, select
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
-from server.db.models import BatchPurpose, Iteration, Job, JobStatus, Policy, PolicyKind, RewardModel
+from server.db.models import (
+    BatchPurpose,
+    Checkpoint,
+    Iteration,
+    Job,
+    JobStatus,
+    Policy,
+    PolicyKind,
+    RewardModel,
+)
 from server.db.session import Database, begin_write
 from server.repositories import batches as batches_repo
 from server.repositories import iterations as repo
@@ -223,6 +232,27 @@ def _training_policies(step: _Step) -> bool:
     return done
 
 
+def select_checkpoint(checkpoints: list[Checkpoint]) -> tuple[Checkpoint, str | None]:
+    """The checkpoint of one policy (``checkpoints`` oldest first) whose trajectories are collected
+    and which its fine-tuned child starts from: the last one kept (evaluated at or above the keep
+    threshold); if none was kept, the best evaluated one (the latest among equals), because a PPO
+    run's last checkpoint can be far worse than its best (HandOver seed 2 went from eval success
+    0.77 to 0.0 in its last third); if none was evaluated, the last. The note says which fallback."""
+    kept = [c for c in checkpoints if c.kept]
+    if kept:
+        return kept[-1], None
+    evaluated = [c for c in checkpoints if c.success_rate is not None]
+    if evaluated:
+        best = max(evaluated, key=lambda c: (c.success_rate, c.step))
+        return best, (
+            f"no checkpoint passed the keep threshold; fell back to its best evaluated one "
+            f"(step {best.step}, success {best.success_rate}; last: step {checkpoints[-1].step}, "
+            f"success {checkpoints[-1].success_rate})"
+        )
+    last = checkpoints[-1]
+    return last, f"no checkpoint was evaluated; fell back to its last (step {last.step})"
+
+
 def _collecting(step: _Step) -> bool:
     policies = repo.policies_of(step.session, step.iteration.id)
     checkpoints = repo.checkpoints_of(step.session, [p.id for p in policies])
@@ -232,14 +262,10 @@ def _collecting(step: _Step) -> bool:
         own = [c for c in checkpoints if c.policy_id == policy.id]
         if not own:
             raise IterationFailed(f"policy {policy.id} ({policy.name}) has no checkpoint")
-        kept = [c for c in own if c.kept]
-        chosen = (kept or own)[-1]
-        note = None
-        if not kept:
-            note = (
-                f"no checkpoint of policy {policy.id} passed the keep threshold; "
-                f"fell back to its last (step {chosen.step}, success {chosen.success_rate})"
-            )
+        chosen, note = select_checkpoint(own)
+        if note is not None:
+            note = f"policy {policy.id}: {note}"
+        kept = chosen.kept and note is None
         selected[str(policy.id)] = {"checkpoint_id": chosen.id, "step": chosen.step, "kept": bool(kept)}
         jobs.append(_job(step, COLLECT, chosen.id, message=note))
     if selected != step.config.get("selected_checkpoints"):

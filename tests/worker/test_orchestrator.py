@@ -58,8 +58,9 @@ def _iteration(db, config=CONFIG, parent_id=None, index=1) -> int:
         return row.id
 
 
-def _play(db, sent, *, kept=True, fail=()):
-    """Do what the sent tasks would do; ``fail`` names kinds whose job fails instead."""
+def _play(db, sent, *, kept=True, fail=(), success=None):
+    """Do what the sent tasks would do; ``fail`` names kinds whose job fails instead; ``success``
+    maps a checkpoint step to its evaluated success rate (none evaluated by default)."""
     for name, args in sent:
         target, job_id = args[0], args[1]
         with db.session() as session:
@@ -73,8 +74,12 @@ def _play(db, sent, *, kept=True, fail=()):
                 for step in (2, 4):
                     session.add(
                         Checkpoint(
-                            policy_id=target, step=step, path=f"p/{target}/{step}", kept=kept and step == 2
-                        )
+                            policy_id=target,
+                            step=step,
+                            path=f"p/{target}/{step}",
+                            kept=kept and step == 2,
+                            success_rate=(success or {}).get(step),
+                        )  # fmt: skip
                     )
             elif name == "sim.collect_trajectories":
                 checkpoint = session.get(Checkpoint, target)
@@ -127,7 +132,7 @@ def test_a_first_iteration_goes_through_every_phase(db, make_user):
     advance_iteration(db, iteration_id, send)
     second = send.take()
     assert len(second) == 2 and {a[0] for _, a in second}.isdisjoint({a[0] for _, a in first})
-    _play(db, second, kept=False)  # these two fall back to their last checkpoint
+    _play(db, second, kept=False, success={2: 0.6, 4: 0.3})  # these two fall back to their best
 
     assert advance_iteration(db, iteration_id, send) == "collecting"
     collect = send.take()
@@ -141,8 +146,8 @@ def test_a_first_iteration_goes_through_every_phase(db, make_user):
         steps = {p.id: selected[str(p.id)]["step"] for p in policies}
         kept = {p.id: selected[str(p.id)]["kept"] for p in policies}
         notes = session.scalars(select(Job.message).where(Job.kind == "sim.collect_trajectories")).all()
-    assert sorted(steps.values()) == [2, 2, 4, 4] and sum(kept.values()) == 2
-    assert sum(1 for n in notes if n and "fell back to its last" in n) == 2
+    assert sorted(steps.values()) == [2, 2, 2, 2] and sum(kept.values()) == 2
+    assert sum(1 for n in notes if n and "fell back to its best evaluated one (step 2, success 0.6" in n) == 2
     _play(db, collect)
 
     assert advance_iteration(db, iteration_id, send) == "rendering"
@@ -359,3 +364,20 @@ def test_a_fine_tune_budget_replaces_the_originals_budget_whatever_its_unit():
     assert finetune_ppo_config({"total_iterations": 9}, {"env_steps": 512}) == {"env_steps": 512}
     assert finetune_ppo_config(ppo, {"learning_rate": 1e-4}) == {**ppo, "learning_rate": 1e-4}
     assert ppo == {"preset": "cpu", "env_steps": 2_000_000, "num_envs": 64}  # not mutated
+
+
+def test_select_checkpoint_prefers_the_last_kept_then_the_best_evaluated_then_the_last():
+    from worker.orchestrator import select_checkpoint
+
+    def checkpoints(*rows):
+        return [Checkpoint(step=step, success_rate=rate, kept=kept) for step, rate, kept in rows]
+
+    chosen, note = select_checkpoint(checkpoints((1, 0.9, True), (2, 0.95, True), (3, 0.99, False)))
+    assert chosen.step == 2 and note is None
+    # A run that peaked and then collapsed: its best, not its last; the latest among equal ones.
+    chosen, note = select_checkpoint(
+        checkpoints((1, 0.2, False), (2, 0.77, False), (3, 0.77, False), (4, 0.0, False))
+    )
+    assert chosen.step == 3 and "best evaluated one (step 3, success 0.77; last: step 4, success 0.0)" in note
+    chosen, note = select_checkpoint(checkpoints((1, None, False), (2, None, False)))
+    assert chosen.step == 2 and "was evaluated" in note
