@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import httpx
 import pytest
+from playwright.sync_api import Route
 from sqlalchemy import select
 
 from server.db.models import Label, Pair
@@ -119,3 +120,73 @@ def test_label_page_plays_in_sync_takes_keys_and_stores_one_label(
         last = session.scalars(select(Label).where(Label.pair_id == second["pair_id"])).one()
         assert last.choice.value == "not_sure" and last.tags == ["jerky_motion"]
         assert all(m == 0 for m in session.scalars(select(Pair.labels_missing)))
+
+
+def test_an_answer_answered_with_a_5xx_is_sent_once_more_with_the_same_client_token(
+    live_server, client, admin, make_user, db, page
+):
+    """Three answers, their first POST answered 5xx by route interception: one never reached the
+    server, one was stored before its 500, one fails twice. Each is sent exactly twice with the
+    same body; the first two are stored once and counted, the third is not stored."""
+    base = live_server.url
+    ids = [_upload(base, admin.headers, seed, frames=15) for seed in range(4)]
+    batch = {"purpose": "train", "pairs": [[ids[i], ids[i + 1]] for i in range(3)], "labels_per_pair": 1}
+    assert client.post("/api/v1/batches", headers=admin.headers, json=batch).status_code == 201
+    labeler = make_user("labeler")
+
+    posts: list[dict] = []
+    mode = {"first": "pass", "then": "pass"}
+
+    def on_labels(route: Route) -> None:
+        if route.request.method != "POST":
+            route.continue_()
+            return
+        posts.append(route.request.post_data_json)
+        step = mode["first"] if len(posts) == 1 else mode["then"]
+        if step == "pass":
+            route.continue_()
+            return
+        if step == "stored, then 500":
+            route.fetch()  # the server stores the label; its 201 is replaced below
+        route.fulfill(status=500, content_type="application/json", body='{"detail": "internal server error"}')
+
+    page.route("**/api/v1/labels", on_labels)
+    _login(page, base, labeler.username, labeler.password)
+
+    def answer(first: str, then: str) -> tuple[dict, list[dict]]:
+        """Answer the pair on screen, the first POST handled as ``first`` and later ones as
+        ``then``: what was on screen, and the POST bodies the page sent."""
+        posts.clear()
+        mode.update(first=first, then=then)
+        page.wait_for_function("() => !document.getElementById('answer-left').disabled", timeout=15000)
+        shown = page.evaluate(
+            "() => { const c = window.dexprefsLabel.current; return {pair_id: c.pair.pair_id, token: c.token} }"
+        )
+        page.keyboard.press("ArrowLeft")
+        # Every pair shown gets a new token, the same pair shown again included.
+        page.wait_for_function(
+            "token => { const c = window.dexprefsLabel.current; return !c || c.token !== token }",
+            arg=shown["token"],
+        )
+        page.wait_for_timeout(1500)  # time enough for a third try, which must not come
+        return shown, list(posts)
+
+    tried: list[tuple[dict, list[dict]]] = [
+        answer("500 before the server", "pass"),
+        answer("stored, then 500", "pass"),
+        answer("500 before the server", "500 before the server"),
+    ]
+    for shown, sent in tried:
+        assert len(sent) == 2, sent
+        assert sent[0] == sent[1] and sent[0]["client_token"] == shown["token"]
+        assert sent[0]["pair_id"] == shown["pair_id"]
+    assert len({shown["pair_id"] for shown, _sent in tried}) == 3
+
+    with db.session() as session:
+        stored = session.execute(select(Label.client_token, Label.pair_id).order_by(Label.id)).all()
+    assert [tuple(row) for row in stored] == [
+        (shown["token"], shown["pair_id"]) for shown, _sent in tried[:2]
+    ]
+    assert page.inner_text("#count-today") == "2"
+    # The answer that failed twice is not lost from view: the pair, still leased, is shown again.
+    assert _visible_pair(page)["pair_id"] == tried[2][0]["pair_id"]

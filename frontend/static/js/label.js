@@ -141,6 +141,30 @@
 
   function say(text) { el.status.textContent = text; }
 
+  // Every try sends the same client_token, so the server stores the answer at most once however
+  // many copies reach it. A network error is tried twice more; a 5xx once more, because it may be
+  // transient (a transaction picked as a deadlock victim, a restart) or have come after the label
+  // was stored, and the same token makes the second try safe either way.
+  async function postAnswer(body) {
+    const wait = (ms) => new Promise((r) => setTimeout(r, ms));
+    let networkErrors = 0;
+    let serverErrors = 0;
+    for (;;) {
+      let response;
+      try {
+        response = await api("/api/v1/labels", {
+          method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
+        });
+      } catch (err) {
+        if (++networkErrors === 3) throw err;
+        await wait(500 * networkErrors);
+        continue;
+      }
+      if (response.status < 500 || ++serverErrors === 2) return response;
+      await wait(500);
+    }
+  }
+
   async function answer(choice) {
     if (!current || busy || answers[0].disabled) return;
     busy = true;
@@ -153,21 +177,15 @@
       tags: [...document.querySelectorAll("input[name=tag]:checked")].map((b) => b.value),
     };
     try {
-      let response = null;
-      for (let attempt = 0; attempt < 3; attempt++) {
-        try {
-          response = await api("/api/v1/labels", {
-            method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body),
-          });
-          break;
-        } catch (err) {
-          if (attempt === 2) throw err;
-          await new Promise((r) => setTimeout(r, 500 * (attempt + 1)));
-        }
+      const response = await postAnswer(body);
+      // 200: an earlier try of this answer was stored, and its response was lost or a 5xx.
+      if (response.status === 201 || response.status === 200) {
+        el.count.textContent = String(Number(el.count.textContent) + 1);
+      } else if (response.status === 409) {
+        say((await response.json()).detail);
+      } else if (!response.ok) {
+        say(`Not saved (${response.status}): ${(await response.text()).slice(0, 200)}`);
       }
-      if (response.status === 201) el.count.textContent = String(Number(el.count.textContent) + 1);
-      else if (response.status === 409) say((await response.json()).detail);
-      else if (!response.ok) say(`Not saved (${response.status}): ${(await response.text()).slice(0, 200)}`);
       // The prefetch may have found nothing while this answer was pending; the answer itself can
       // queue a pair (a repeat), so ask once more before saying that nothing is left.
       const prefetched = upcoming ? await upcoming : null;
