@@ -163,10 +163,13 @@ class _Killed(Exception):
     pass
 
 
+@pytest.mark.parametrize("labeler_model", ["none", "mistake"])
 def test_resume_from_checkpoint_ends_as_an_uninterrupted_run(
-    small_labels: list[LabelledPair], tmp_path: Path
+    small_labels: list[LabelledPair], tmp_path: Path, labeler_model: str
 ) -> None:
-    cfg = dataclasses.replace(SMALL, max_steps=40, checkpoint_every=10, patience=100)
+    cfg = dataclasses.replace(
+        SMALL, max_steps=40, checkpoint_every=10, patience=100, labeler_model=labeler_model
+    )
     whole = train_reward_model(small_labels, cfg)
 
     def kill_at_20(cur: int, total: int) -> None:
@@ -177,10 +180,16 @@ def test_resume_from_checkpoint_ends_as_an_uninterrupted_run(
     with pytest.raises(_Killed):
         train_reward_model(small_labels, cfg, progress=kill_at_20, checkpoint=ckpt)
     assert ckpt.exists() and torch.load(ckpt, weights_only=False)["step"] == 20
+    if labeler_model == "none":  # a checkpoint written before the labeler fields existed resumes too
+        state = torch.load(ckpt, weights_only=False)
+        del state["config"]["labeler_model"], state["config"]["labeler_lr"]
+        torch.save(state, ckpt)
     resumed = train_reward_model(small_labels, cfg, checkpoint=ckpt)
     assert [h["step"] for h in resumed.history] == [h["step"] for h in whole.history]
     assert resumed.metrics["val_loss"] == pytest.approx(whole.metrics["val_loss"], abs=1e-7)
     for k, v in whole.model.state_dict().items():
         torch.testing.assert_close(resumed.model.state_dict()[k], v, rtol=0, atol=0)
+    assert resumed.labeler_estimates == whole.labeler_estimates
+    assert (whole.labeler_estimates is None) == (labeler_model == "none")
     with pytest.raises(ValueError, match="another config"):
         train_reward_model(small_labels, dataclasses.replace(cfg, lr=0.5), checkpoint=ckpt)

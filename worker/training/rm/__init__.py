@@ -16,7 +16,13 @@ from worker.training.rm.export import (
     save_reward_model,
     train_and_save,
 )
-from worker.training.rm.loss import bradley_terry_loss, preference_probability
+from worker.training.rm.labelers import LABELER_MODELS, LabelerModelName, LabelerNoise
+from worker.training.rm.loss import (
+    bradley_terry_loss,
+    mistake_model_loss,
+    preference_probability,
+    temperature_model_loss,
+)
 from worker.training.rm.model import RewardModel, RewardModelConfig, StepRewardBuffer, step_rewards
 from worker.training.rm.trainer import (
     ProgressFn,
@@ -42,8 +48,11 @@ from worker.training.rm.windows import (
 )
 
 __all__ = [
+    "LABELER_MODELS",
     "WINDOW",
     "EnsembleResult",
+    "LabelerModelName",
+    "LabelerNoise",
     "LabelledPair",
     "PreferencePair",
     "ProgressFn",
@@ -64,6 +73,7 @@ __all__ = [
     "evaluate",
     "load_reward_model",
     "load_torchscript",
+    "mistake_model_loss",
     "num_windows",
     "pair_windows",
     "preference_probabilities",
@@ -72,6 +82,7 @@ __all__ = [
     "read_card",
     "save_reward_model",
     "step_rewards",
+    "temperature_model_loss",
     "to_preference",
     "to_preferences",
     "train_and_save",

@@ -15,11 +15,13 @@ import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
+from worker.training.rm.labelers import label_counts, mean_estimates
 from worker.training.rm.model import RewardModel
 from worker.training.rm.trainer import (
     ProgressFn,
@@ -62,6 +64,8 @@ class EnsembleResult:
     data_summary: dict[str, int]
     metrics: dict[str, float | int | None]
     """Mean over members of their validation metrics, plus ``members``."""
+    labeler_estimates: dict[str, Any] | None = None
+    """With a labeler model: each labeler's value averaged over the members (`mean_estimates`)."""
 
 
 def train_ensemble(
@@ -100,12 +104,20 @@ def train_ensemble(
         results.append(trainer.train(member_progress, ckpt))
     ensemble = RewardEnsemble([r.model for r in results]).eval()
     metrics: dict[str, float | int | None] = {"members": k}
-    for key in ("val_loss", "val_window_accuracy", "val_pair_accuracy", "steps"):
+    for key in ("val_loss", "val_window_accuracy", "val_pair_accuracy", "val_labeler_loss", "steps"):
         vals = [r.metrics[key] for r in results if r.metrics.get(key) is not None]
         metrics[key] = float(np.mean([float(v) for v in vals])) if vals else None  # type: ignore[arg-type]
+    if config.labeler_model == "none":
+        metrics.pop("val_labeler_loss")
+        estimates = None
+    else:
+        member_estimates = [r.labeler_estimates for r in results if r.labeler_estimates is not None]
+        estimates = mean_estimates(member_estimates, label_counts(data.train))
     summary = {**data.summary, **results[0].data_summary}
     summary.pop("train_windows", None)  # differs per bootstrap sample
-    return EnsembleResult(ensemble=ensemble, members=results, data_summary=summary, metrics=metrics)
+    return EnsembleResult(
+        ensemble=ensemble, members=results, data_summary=summary, metrics=metrics, labeler_estimates=estimates
+    )
 
 
 @torch.no_grad()

@@ -7,7 +7,8 @@ A directory holds
 - ``reward_model.safetensors``: the state dict (``members.<i>.`` prefixes for an ensemble);
 - ``config.json``: the model shape (window, layout of the 352 inputs, hidden widths, ensemble
   size) and the training config;
-- ``card.json``: parent RM, data summary (labels, pairs, windows), metrics, history, versions.
+- ``card.json``: parent RM, data summary (labels, pairs, windows), metrics, history, versions,
+  and with a labeler model its per-labeler estimates under ``labeler_model``.
 """
 
 from __future__ import annotations
@@ -71,8 +72,12 @@ def save_reward_model(
     data_summary: dict[str, Any] | None = None,
     history: list[dict[str, Any]] | None = None,
     parent: str | None = None,
+    labeler_estimates: dict[str, Any] | None = None,
 ) -> RMArtifact:
-    """Write the four files of an RM into ``directory`` (created); returns their paths."""
+    """Write the four files of an RM into ``directory`` (created); returns their paths.
+
+    labeler_estimates: a labeler model's learned values (`LabelerNoise.estimates`), saved in the
+    card as ``labeler_model``; the card has no such key without them."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     cpu = copy.deepcopy(model).cpu().eval()
@@ -109,6 +114,8 @@ def save_reward_model(
         "created_unix": time.time(),
         "torch_version": torch.__version__,
     }
+    if labeler_estimates is not None:
+        card["labeler_model"] = labeler_estimates
     art.card.write_text(json.dumps(_json_safe(card), indent=2, sort_keys=True))
     return art
 
@@ -154,6 +161,8 @@ class TrainedArtifact:
     artifact: RMArtifact
     metrics: dict[str, Any]
     data_summary: dict[str, Any]
+    labeler_estimates: dict[str, Any] | None = None
+    """The labeler model's per-labeler values, as in the card; None for ``labeler_model = none``."""
 
 
 def train_and_save(
@@ -188,11 +197,13 @@ def train_and_save(
         ens = train_ensemble(labels, ensemble_size, config, parents, progress, work)  # type: ignore[arg-type]
         model: RewardModel | RewardEnsemble = ens.ensemble
         metrics, summary, history = ens.metrics, ens.data_summary, ens.members[0].history
+        estimates = ens.labeler_estimates
     else:
         if isinstance(parent, RewardEnsemble):
             raise ValueError("a single RM cannot warm-start from an ensemble; pass ensemble_size")
         res = train_reward_model(labels, config, parent, progress, work / "rm.ckpt")
         model, metrics, summary, history = res.model, res.metrics, res.data_summary, res.history
+        estimates = res.labeler_estimates
     art = save_reward_model(
         model,
         directory,
@@ -201,6 +212,9 @@ def train_and_save(
         data_summary=summary,
         history=history,
         parent=parent_id,
+        labeler_estimates=estimates,
     )
     shutil.rmtree(work, ignore_errors=True)
-    return TrainedArtifact(artifact=art, metrics=dict(metrics), data_summary=dict(summary))
+    return TrainedArtifact(
+        artifact=art, metrics=dict(metrics), data_summary=dict(summary), labeler_estimates=estimates
+    )

@@ -3,6 +3,14 @@
 Adam lr 1e-3, batch 4096 window pairs drawn uniformly with replacement, StepLR(1000, 0.5),
 ``max_steps`` optimizer steps (the paper's "50000 epochs" are steps), Bradley-Terry loss.
 
+With a labeler model (``labeler_model`` ``mistake`` or ``temperature``, see
+:mod:`worker.training.rm.labelers`) the unit of the loss is a label instead of a window pair:
+each step draws ``batch_size / (mean windows per training label)`` labels uniformly with
+replacement (so a step scores about as many windows), sums each one's window differences into
+its return difference, and takes the labeler model's likelihood of it; the per-labeler
+parameters train jointly, at ``labeler_lr``, on the same LR schedule. Early stopping then
+watches that model's validation loss (``val_labeler_loss``).
+
 Validation split by pair: a pair id goes to validation when a salted hash of it falls below
 ``val_fraction``. The split therefore never depends on which other pairs exist, so as labels
 accumulate over iterations a validation pair stays a validation pair, and a warm-started RM has
@@ -32,6 +40,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from worker.training.rm.labelers import LabelerModelName, LabelerNoise, label_counts, labelers_of
 from worker.training.rm.loss import bradley_terry_loss
 from worker.training.rm.model import RewardModel, RewardModelConfig
 from worker.training.rm.windows import (
@@ -89,6 +98,13 @@ class RMTrainConfig:
     """Seeds the initial weights (when not warm-started) and the batch sampling."""
     device: str = "cpu"
     """Torch device for training."""
+    labeler_model: LabelerModelName = "none"
+    """``none``: Bradley-Terry on window pairs, every label alike; ``mistake``: a flip probability
+    eps_u per labeler; ``temperature``: an inverse temperature beta_u per labeler (both learned
+    with the RM on whole labels, :mod:`worker.training.rm.labelers`)."""
+    labeler_lr: float = 0.05
+    """Adam learning rate of the per-labeler parameters at step 0 (same StepLR as ``lr``); higher
+    than the RM's because each is one number fitted from a few hundred labels."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -114,6 +130,8 @@ class TrainResult:
     data_summary: dict[str, int]
     """labels, not_sure dropped, pairs and windows in train / validation."""
     val_pair_ids: list[Hashable] = field(default_factory=list)
+    labeler_estimates: dict[str, Any] | None = None
+    """The labeler model's learned value per labeler (`LabelerNoise.estimates`); None for ``none``."""
 
 
 def split_fraction(pair_id: Hashable, salt: str) -> float:
@@ -149,7 +167,11 @@ def _batched_scores(model: torch.nn.Module, ds: WindowDataset, batch: int, devic
 
 
 def evaluate(
-    model: torch.nn.Module, ds: WindowDataset, batch: int = 16384, device: str | torch.device = "cpu"
+    model: torch.nn.Module,
+    ds: WindowDataset,
+    batch: int = 16384,
+    device: str | torch.device = "cpu",
+    noise: LabelerNoise | None = None,
 ) -> dict[str, float]:
     """Loss and accuracies of ``model`` on ``ds``.
 
@@ -157,9 +179,12 @@ def evaluate(
     window_accuracy: share of decisive window pairs with r(preferred) > r(other).
     pair_accuracy: share of decisive pairs whose preferred trajectory has the higher mean
     window score over their aligned windows, the pair-level prediction.
+    labeler_loss (only with ``noise``): mean negative log-likelihood of the labels with windows
+    under that labeler model, each label's delta its summed window differences.
     """
     if ds.num_windows == 0:
-        return {"loss": math.nan, "window_accuracy": math.nan, "pair_accuracy": math.nan}
+        empty = {"loss": math.nan, "window_accuracy": math.nan, "pair_accuracy": math.nan}
+        return empty | ({"labeler_loss": math.nan} if noise is not None else {})
     was_training = model.training
     model.eval()
     r = _batched_scores(model, ds, batch, torch.device(device))
@@ -173,7 +198,20 @@ def evaluate(
     pair_d = np.bincount(ds.pair_index, weights=d, minlength=ds.num_pairs) / np.maximum(n, 1)
     pair_ok = (n > 0) & (ds.pair_target != 0.5)
     pair_acc = float(np.mean(pair_d[pair_ok] > 0)) if pair_ok.any() else math.nan
-    return {"loss": loss, "window_accuracy": window_acc, "pair_accuracy": pair_acc}
+    out = {"loss": loss, "window_accuracy": window_acc, "pair_accuracy": pair_acc}
+    if noise is not None:
+        used = np.flatnonzero(n > 0)
+        delta = torch.from_numpy(np.bincount(ds.pair_index, weights=d, minlength=ds.num_pairs)[used])
+        on = noise.raw.device
+        with torch.no_grad():
+            out["labeler_loss"] = float(
+                noise.loss(
+                    delta.float().to(on),
+                    noise.indices([ds.pair_labelers[j] for j in used]),
+                    torch.from_numpy(ds.pair_target[used]).to(on),
+                )
+            )
+    return out
 
 
 def load_parent(model: RewardModel, parent: RewardModel | Mapping[str, Tensor]) -> None:
@@ -222,12 +260,50 @@ class RewardModelTrainer:
         self._target = torch.from_numpy(train.target).to(self.device)
         self._soft = bool((train.target != 1.0).any())
         self._offsets = torch.arange(config.window, device=self.device)
+        self.noise: LabelerNoise | None = None
+        if config.labeler_model != "none":
+            # Validation labelers get parameters too, so that the validation likelihood exists;
+            # one seen only there keeps its initial value.
+            self.noise = LabelerNoise(config.labeler_model, labelers_of(train, self.val_ds)).to(self.device)
+            windows_per_pair = np.bincount(train.pair_index, minlength=train.num_pairs)
+            usable = np.flatnonzero(windows_per_pair > 0)
+            first = np.cumsum(windows_per_pair) - windows_per_pair
+            self._usable_pairs = torch.from_numpy(usable).to(self.device)
+            self._pair_first = torch.from_numpy(first).to(self.device)  # into _window_order
+            self._pair_windows = torch.from_numpy(windows_per_pair).to(self.device)
+            self._window_order = torch.from_numpy(np.argsort(train.pair_index, kind="stable")).to(self.device)
+            self._pair_target = torch.from_numpy(train.pair_target).to(self.device)
+            self._pair_labeler = self.noise.indices(train.pair_labelers)
+            self.labels_per_step = max(1, round(config.batch_size / float(windows_per_pair[usable].mean())))
 
     def _batch(self, idx: Tensor) -> tuple[Tensor, Tensor]:
         """Windows of sample ids idx [B]: preferred and other stacked, [2B, M * 44]."""
         rows = torch.cat([self._s1[idx], self._s2[idx]])[:, None] + self._offsets  # [2B, M]
         x = self._frames[rows].reshape(rows.shape[0], window_dim(self.config.window))
         return x, self._target[idx]
+
+    def _label_loss(self, gen: torch.Generator) -> Tensor:
+        """One step's labeler-model loss: `labels_per_step` labels drawn uniformly with replacement,
+        each scored on all of its windows."""
+        assert self.noise is not None
+        draw = torch.randint(
+            len(self._usable_pairs), (self.labels_per_step,), generator=gen, device=self.device
+        )
+        pairs = self._usable_pairs[draw]
+        counts = self._pair_windows[pairs]
+        total = int(counts.sum())
+        label_of_window = torch.repeat_interleave(torch.arange(len(pairs), device=self.device), counts)
+        offset = torch.arange(total, device=self.device) - torch.repeat_interleave(
+            torch.cumsum(counts, 0) - counts, counts
+        )
+        idx = self._window_order[self._pair_first[pairs][label_of_window] + offset]
+        x, _ = self._batch(idx)
+        r = self.model(x)
+        delta = torch.zeros(len(pairs), device=self.device, dtype=r.dtype).index_add(
+            0, label_of_window, r[:total] - r[total:]
+        )
+        target = self._pair_target[pairs] if self._soft else None
+        return self.noise.loss(delta, self._pair_labeler[pairs], target)
 
     def train(self, progress: ProgressFn | None = None, checkpoint: str | Path | None = None) -> TrainResult:
         """Run to ``max_steps`` or an early stop.
@@ -240,7 +316,14 @@ class RewardModelTrainer:
         cfg = self.config
         model = self.model
         model.train()
-        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        noise = self.noise
+        if noise is None:
+            opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        else:
+            opt = torch.optim.Adam(
+                [{"params": model.parameters()}, {"params": noise.parameters(), "lr": cfg.labeler_lr}],
+                lr=cfg.lr,
+            )
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step_size, gamma=cfg.lr_gamma)
         gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
         n, b = self.train_ds.num_windows, cfg.batch_size
@@ -248,23 +331,26 @@ class RewardModelTrainer:
         history: list[dict[str, float]] = []
         best_loss, best_step, best_state, bad = math.inf, 0, None, 0
         best_eval: dict[str, float] = {}  # the evaluation of the weights returned
+        best_noise: dict[str, Tensor] | None = None  # the labeler parameters that go with best_state
         run_loss, run_count = torch.zeros((), device=self.device), 0
 
         def eval_now(step: int) -> bool:
             """Record an evaluation; True when early stopping says stop."""
-            nonlocal best_loss, best_step, best_state, bad, best_eval, run_loss, run_count
+            nonlocal best_loss, best_step, best_state, bad, best_eval, best_noise, run_loss, run_count
             row: dict[str, float] = {"step": step, "lr": opt.param_groups[0]["lr"]}
             row["train_loss"] = float(run_loss) / run_count if run_count else math.nan
             run_loss, run_count = torch.zeros((), device=self.device), 0
             if self.val_ds is None:
                 history.append(row)
                 return False
-            ev = evaluate(model, self.val_ds, cfg.eval_batch_size, self.device)
+            ev = evaluate(model, self.val_ds, cfg.eval_batch_size, self.device, noise)
             row.update({f"val_{k}": v for k, v in ev.items()})
             history.append(row)
-            if ev["loss"] < best_loss - cfg.min_delta:
-                best_loss, best_step, bad, best_eval = ev["loss"], step, 0, ev
+            watched = ev["loss"] if noise is None else ev["labeler_loss"]
+            if watched < best_loss - cfg.min_delta:
+                best_loss, best_step, bad, best_eval = watched, step, 0, ev
                 best_state = copy.deepcopy(model.state_dict())
+                best_noise = copy.deepcopy(noise.state_dict()) if noise is not None else None
             else:
                 bad += 1
             return cfg.early_stopping and bad >= cfg.patience
@@ -282,6 +368,8 @@ class RewardModelTrainer:
                 "early_stopping": (best_loss, best_step, best_state, bad, best_eval),
                 "running": (run_loss, run_count),
             }
+            if noise is not None:
+                state["labeler_noise"] = (noise.state_dict(), best_noise)
             tmp = Path(checkpoint).with_suffix(".tmp")
             torch.save(state, tmp)
             os.replace(tmp, checkpoint)  # a kill mid-write leaves the previous checkpoint
@@ -291,7 +379,9 @@ class RewardModelTrainer:
         t0 = time.perf_counter()
         if checkpoint is not None and Path(checkpoint).exists():
             state = torch.load(checkpoint, map_location=self.device, weights_only=False)
-            if state["config"] != cfg.to_dict():
+            # Through from_dict, so a checkpoint written before a config field existed matches
+            # a config that keeps that field's default.
+            if RMTrainConfig.from_dict(state["config"]).to_dict() != cfg.to_dict():
                 raise ValueError(f"checkpoint {checkpoint} was written with another config")
             step = int(state["step"])
             model.load_state_dict(state["model"])
@@ -301,15 +391,21 @@ class RewardModelTrainer:
             history = state["history"]
             best_loss, best_step, best_state, bad, best_eval = state["early_stopping"]
             run_loss, run_count = state["running"]
+            if noise is not None:
+                noise_state, best_noise = state["labeler_noise"]
+                noise.load_state_dict(noise_state)
             stopped_early = cfg.early_stopping and bad >= cfg.patience
         elif self.warm_started or cfg.max_steps == 0:
             stopped_early = eval_now(0)
         while step < cfg.max_steps and not stopped_early:
             step += 1
-            idx = torch.randint(n, (b,), generator=gen, device=self.device)
-            x, target = self._batch(idx)
-            r = model(x)
-            loss = bradley_terry_loss(r[:b], r[b:], target if self._soft else None)
+            if noise is None:
+                idx = torch.randint(n, (b,), generator=gen, device=self.device)
+                x, target = self._batch(idx)
+                r = model(x)
+                loss = bradley_terry_loss(r[:b], r[b:], target if self._soft else None)
+            else:
+                loss = self._label_loss(gen)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -325,6 +421,8 @@ class RewardModelTrainer:
         wall = time.perf_counter() - t0
         if cfg.early_stopping and best_state is not None:
             model.load_state_dict(best_state)
+            if noise is not None and best_noise is not None:
+                noise.load_state_dict(best_noise)
         elif history:
             best_step, best_eval = step, {k[4:]: v for k, v in history[-1].items() if k.startswith("val_")}
         model.eval()
@@ -339,7 +437,10 @@ class RewardModelTrainer:
             "steps_per_second": step / wall if wall > 0 else math.nan,
             "final_train_loss": history[-1]["train_loss"] if history else math.nan,
         }
-        for k in ("loss", "window_accuracy", "pair_accuracy"):
+        reported = ["loss", "window_accuracy", "pair_accuracy"] + (
+            ["labeler_loss"] if noise is not None else []
+        )
+        for k in reported:
             metrics[f"val_{k}"] = best_eval.get(k) if best_eval else None
         summary = {
             "train_pairs": self.train_ds.num_pairs,
@@ -356,6 +457,7 @@ class RewardModelTrainer:
             history=history,
             data_summary=summary,
             val_pair_ids=list(self.val_ds.pair_ids) if self.val_ds else [],
+            labeler_estimates=noise.estimates(label_counts(self.train_ds)) if noise is not None else None,
         )
 
 

@@ -92,12 +92,14 @@ class LabelledPair:
 
     choice: ``"a"`` (a is more human-like), ``"b"`` or ``"not_sure"``.
     pair_id: the pair's id; labels of one pair always fall in the same split.
+    labeler: who answered (the user id), for the labeler models of the loss; None when unknown.
     """
 
     pair_id: Hashable
     a: Trajectory
     b: Trajectory
     choice: Choice
+    labeler: Hashable | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,12 +108,14 @@ class PreferencePair:
 
     target: P(preferred > other) used as the Bradley-Terry target, 1.0 for a decisive
     label and 0.5 for a soft ``not_sure``.
+    labeler: who answered, as on :class:`LabelledPair`.
     """
 
     pair_id: Hashable
     preferred: Trajectory
     other: Trajectory
     target: float = 1.0
+    labeler: Hashable | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.target <= 1.0:
@@ -127,14 +131,14 @@ class PreferencePair:
 def to_preference(label: LabelledPair, not_sure: NotSurePolicy = "drop") -> PreferencePair | None:
     """Turn a label into a :class:`PreferencePair`; ``None`` for a dropped ``not_sure``."""
     if label.choice == "a":
-        return PreferencePair(label.pair_id, label.a, label.b, 1.0)
+        return PreferencePair(label.pair_id, label.a, label.b, 1.0, label.labeler)
     if label.choice == "b":
-        return PreferencePair(label.pair_id, label.b, label.a, 1.0)
+        return PreferencePair(label.pair_id, label.b, label.a, 1.0, label.labeler)
     if label.choice == "not_sure":
         if not_sure == "drop":
             return None
         if not_sure == "soft":
-            return PreferencePair(label.pair_id, label.a, label.b, 0.5)
+            return PreferencePair(label.pair_id, label.a, label.b, 0.5, label.labeler)
         raise ValueError(f"not_sure must be 'drop' or 'soft', got {not_sure!r}")
     raise ValueError(
         f"choice must be 'a', 'b' or 'not_sure' (resolve left/right to a/b first), got {label.choice!r}"
@@ -203,7 +207,8 @@ class WindowDataset:
     start_preferred, start_other: int64 [N], first frame row of each window.
     target: float32 [N], P(preferred > other) of the pair the window came from.
     pair_index: int64 [N], index into ``pair_ids``.
-    pair_ids: the pairs, in order; ``pair_target[j]`` is pair j's target.
+    pair_ids: the pairs, in order; ``pair_target[j]`` is pair j's target and ``pair_labelers[j]``
+    its labeler (None when unknown). One entry per label: a pair labelled twice appears twice.
     """
 
     frames: np.ndarray
@@ -213,6 +218,7 @@ class WindowDataset:
     pair_index: np.ndarray
     pair_ids: tuple[Hashable, ...]
     pair_target: np.ndarray
+    pair_labelers: tuple[Hashable | None, ...]
     window: int = WINDOW
 
     @property
@@ -246,6 +252,7 @@ class WindowDataset:
             pair_index=new_index[self.pair_index[keep]],
             pair_ids=tuple(p for p, m in zip(self.pair_ids, pair_mask, strict=True) if m),
             pair_target=self.pair_target[pair_mask],
+            pair_labelers=tuple(u for u, m in zip(self.pair_labelers, pair_mask, strict=True) if m),
             window=self.window,
         )
 
@@ -259,11 +266,13 @@ class WindowDataset:
         new_pair: list[np.ndarray] = []
         ids: list[Hashable] = []
         targets: list[float] = []
+        labelers: list[Hashable | None] = []
         for j in np.repeat(np.arange(self.num_pairs), counts):
             rows.append(order[bounds[j] : bounds[j + 1]])
             new_pair.append(np.full(bounds[j + 1] - bounds[j], len(ids), dtype=np.int64))
             ids.append(self.pair_ids[j])
             targets.append(float(self.pair_target[j]))
+            labelers.append(self.pair_labelers[j])
         sel = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
         return WindowDataset(
             frames=self.frames,
@@ -273,6 +282,7 @@ class WindowDataset:
             pair_index=np.concatenate(new_pair) if new_pair else np.zeros(0, dtype=np.int64),
             pair_ids=tuple(ids),
             pair_target=np.asarray(targets, dtype=np.float32),
+            pair_labelers=tuple(labelers),
             window=self.window,
         )
 
@@ -331,5 +341,6 @@ def build_window_dataset(pairs: Sequence[PreferencePair], window: int = WINDOW) 
         pair_index=cat(pidx, np.int64),
         pair_ids=tuple(p.pair_id for p in pairs),
         pair_target=np.asarray([p.target for p in pairs], dtype=np.float32),
+        pair_labelers=tuple(p.labeler for p in pairs),
         window=window,
     )
