@@ -29,6 +29,9 @@ Device = Annotated[str, Field(pattern=r"^(cpu|cuda(:[0-9]{1,2})?)$")]
 Preset = Literal["paper", "cpu"]
 """``worker.training.ppo.config.PRESETS`` by name (a test keeps the two equal)."""
 
+LabelerModel = Literal["none", "mistake", "temperature"]
+"""``worker.training.rm.labelers.LABELER_MODELS`` (a test keeps the two equal)."""
+
 
 class _Overrides(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
@@ -110,6 +113,8 @@ class RMOverrides(_Overrides):
     checkpoint_every: Annotated[int, Field(ge=0, le=10_000_000)] | None = None
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] | None = None
     device: Device | None = None
+    labeler_model: LabelerModel | None = None
+    labeler_lr: Annotated[float, Field(gt=0, le=10)] | None = None
     ensemble_size: Annotated[int, Field(ge=1)] | None = None
 
 
@@ -161,3 +166,4 @@ def setting_bound_problem(
 
 
 PRESET_NAMES: tuple[str, ...] = get_args(Preset)
+LABELER_MODEL_NAMES: tuple[str, ...] = get_args(LabelerModel)

@@ -288,3 +288,31 @@ def test_the_competent_originals_config_is_a_valid_iteration():
         > (ppo.total_iterations - 1) * ppo.batch_size
     )
     assert ppo.keep_success_threshold == 0.8 and ppo.anneal_lr
+
+
+def test_rm_labeler_model_is_accepted_and_an_unknown_one_refused(client, admin):
+    from server.schemas.training_configs import LABELER_MODEL_NAMES
+    from worker.training.rm.labelers import LABELER_MODELS
+
+    assert LABELER_MODEL_NAMES == LABELER_MODELS
+    body = BODY | {"rm": {"labeler_model": "mistake", "labeler_lr": 0.1}}
+    accepted = client.post("/api/v1/iterations", headers=admin.headers, json=body)
+    assert accepted.status_code == 202, accepted.text
+    detail = client.get(f"/api/v1/iterations/{accepted.json()['id']}", headers=admin.headers).json()
+    assert detail["config"]["rm"] == {"labeler_model": "mistake", "labeler_lr": 0.1}
+
+    for rm, needle in {
+        "oracle": "rm.labeler_model: Input should be 'none', 'mistake' or 'temperature'",
+        1: "rm.labeler_model: Input should be 'none', 'mistake' or 'temperature'",
+    }.items():
+        refused = client.post(
+            "/api/v1/iterations", headers=admin.headers, json=BODY | {"rm": {"labeler_model": rm}}
+        )
+        assert refused.status_code == 422, refused.text
+        assert needle in refused.json()["detail"], refused.text
+    refused = client.post("/api/v1/iterations", headers=admin.headers, json=BODY | {"rm": {"labeler_lr": 0}})
+    assert (
+        refused.status_code == 422
+        and "rm.labeler_lr: Input should be greater than 0" in refused.json()["detail"]
+    )
+    assert client.get("/api/v1/iterations", headers=admin.headers).json()["count"] == 1
