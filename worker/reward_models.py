@@ -1,7 +1,9 @@
 """Reward-model rows <-> labels in the database and the RM trainer (SPEC 2.5).
 
 Each run trains on all decisive labels so far (train batches; gold pairs measure labelers and are
-left out, repeats are kept: they are real answers), warm-started from the parent RM.
+left out, repeats are kept: they are real answers), warm-started from the parent RM. Each label
+carries its labeler's user id, which the labeler models of the loss (``rm.labeler_model``) learn a
+parameter for; their estimates are recorded in the row's ``metrics["labeler_model"]``.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ def labelled_pairs(
     db: Database, store: ArtifactStore, purposes: tuple[BatchPurpose, ...] = (BatchPurpose.train,)
 ) -> list[LabelledPair]:
     """Every label on pairs of the given batch purposes, resolved to 'a' / 'b' / 'not_sure' by the
-    preferred trajectory (the side it was shown on never reaches the trainer)."""
+    preferred trajectory (the side it was shown on never reaches the trainer), with its labeler's
+    user id."""
     with db.session() as session:
         rows = session.execute(
             select(
@@ -31,6 +34,7 @@ def labelled_pairs(
                 Pair.trajectory_a_id,
                 Pair.trajectory_b_id,
                 Label.preferred_trajectory_id,
+                Label.labeler_id,
             )
             .join(Pair, Pair.id == Label.pair_id)
             .join(Batch, Batch.id == Pair.batch_id)
@@ -52,10 +56,10 @@ def labelled_pairs(
         return cache[tid]
 
     out = []
-    for pair_id, repeat_of, a, b, preferred in rows:
+    for pair_id, repeat_of, a, b, preferred, labeler_id in rows:
         choice = "not_sure" if preferred is None else ("a" if preferred == a else "b")
         # A repeat shares its original's id so that both land on the same side of the split.
-        out.append(LabelledPair(repeat_of or pair_id, trajectory(a), trajectory(b), choice))
+        out.append(LabelledPair(repeat_of or pair_id, trajectory(a), trajectory(b), choice, labeler_id))
     return out
 
 
@@ -99,6 +103,7 @@ def train_reward_model_row(
         assert row is not None
         row.path = relative
         row.status = "ready"
-        row.metrics = {**trained.metrics, "data": trained.data_summary}
+        estimates = {} if trained.labeler_estimates is None else {"labeler_model": trained.labeler_estimates}
+        row.metrics = {**trained.metrics, "data": trained.data_summary, **estimates}
         session.commit()
         return dict(row.metrics)

@@ -20,12 +20,31 @@ class LabelerQuality(BaseModel):
     shared_labels: int
     agreement: float | None
     """Share of this labeler's answers that match another labeler's answer on the same pair."""
+    rm_flip_probability: float | None = None
+    """eps_u, the probability that this labeler's answer is flipped, as learned by the reward model
+    named in ``labeler_model`` when it was trained with ``rm.labeler_model = "mistake"``; null
+    otherwise, or when none of this labeler's labels were in its training split."""
+    rm_temperature: float | None = None
+    """beta_u, this labeler's inverse temperature (``P = sigmoid(beta_u * delta)``), as learned by the
+    reward model named in ``labeler_model`` when trained with ``rm.labeler_model = "temperature"``;
+    higher is more decisive, and only ratios between labelers mean anything."""
+    rm_labels: int | None = None
+    """This labeler's labels in that reward model's training split (what its estimate rests on)."""
 
 
 class LockedAccount(BaseModel):
     username: str
     locked_until: datetime
     """Too many wrong passwords: logins are refused (429) until then."""
+
+
+class LabelerModelSource(BaseModel):
+    """The reward model whose per-labeler estimates the report shows."""
+
+    reward_model_id: int
+    iteration_id: int | None
+    labeler_model: str
+    """``mistake`` (``rm_flip_probability``) or ``temperature`` (``rm_temperature``)."""
 
 
 class LabelQualityReport(BaseModel):
@@ -35,6 +54,9 @@ class LabelQualityReport(BaseModel):
     pairs_with_two_or_more_labels: int
     krippendorff_alpha: float | None
     """Nominal alpha over (a better, b better, not sure) on pairs with at least two labels."""
+    labeler_model: LabelerModelSource | None = None
+    """The newest ready reward model trained with a labeler model (of the iteration, for an
+    iteration's report); null when there is none."""
 
 
 # --- The iteration report: GET /api/v1/reports/{iteration_id} (server/services/reports.py) ---------

@@ -5,7 +5,8 @@ Parquet row groups into the zip entry, and the compressed bytes are handed to th
 they appear, so memory stays flat however many labels there are.
 
 Contents: ``labels.parquet`` (one row per label), ``labelers.parquet`` (one row per labeler with
-labels in the export, with the account's ``profile``: a synthetic teacher's parameters),
+labels in the export, with the account's ``profile``: a synthetic teacher's parameters, and the
+estimates of the newest reward model trained with a labeler model),
 ``pairs.parquet``, ``trajectories.parquet``, ``policies.parquet``, ``arrays/<trajectory_id>.npz``,
 ``configs.json``, ``metadata.json`` and a dataset card ``README.md``.
 """
@@ -30,6 +31,7 @@ from sqlalchemy.orm import Session
 
 from server.artifacts import ArtifactStore, UnsafePathError
 from server.db.models import Batch, Iteration, Label, Pair, Policy, Trajectory, User
+from server.repositories import reward_models as reward_models_repo
 
 CHUNK_ROWS = 20_000
 
@@ -59,10 +61,15 @@ LABELER_SCHEMA = pa.schema(
         ("labels", pa.int64()),
         ("profile", pa.string()),
         ("created_at", pa.timestamp("us", tz="UTC")),
+        ("rm_flip_probability", pa.float64()),
+        ("rm_temperature", pa.float64()),
     ]
 )
 """``profile`` is the account's JSON profile as text (null when it has none); a synthetic teacher's
-holds ``{"teacher": {criterion, beta, eps, threshold, gamma, skip_threshold, seed, ...}}``."""
+holds ``{"teacher": {criterion, beta, eps, threshold, gamma, skip_threshold, seed, ...}}``.
+``rm_flip_probability`` (eps_u, labeler model ``mistake``) and ``rm_temperature`` (beta_u,
+``temperature``) are the estimates of the reward model named in ``metadata.json`` under
+``labeler_model``, null without one or for a labeler outside its training split."""
 PAIR_SCHEMA = pa.schema(
     [
         ("pair_id", pa.int64()),
@@ -242,6 +249,11 @@ def stream_preferences(
             .order_by(User.id)
         )
 
+        estimated_by = reward_models_repo.latest_with_labeler_estimates(session)
+        estimates = estimated_by.metrics[reward_models_repo.LABELER_ESTIMATES_KEY] if estimated_by else {}
+        parameter = estimates.get("parameter")  # "eps" (mistake) or "beta" (temperature)
+        estimate_of = {row.get("labeler_id"): row.get(parameter) for row in estimates.get("labelers", [])}
+
         def labeler_row(row: Sequence[Any]) -> dict[str, Any]:
             uid, uname, role, active, labels, profile, created = row
             return {
@@ -252,6 +264,8 @@ def stream_preferences(
                 "labels": labels,
                 "profile": json.dumps(profile, sort_keys=True) if profile is not None else None,
                 "created_at": created,
+                "rm_flip_probability": estimate_of.get(uid) if parameter == "eps" else None,
+                "rm_temperature": estimate_of.get(uid) if parameter == "beta" else None,
             }
 
         yield from _write_table(
@@ -385,6 +399,9 @@ def stream_preferences(
             "batch_id": batch_id,
             "counts": counts | {"arrays": len(arrays) - missing_arrays, "arrays_missing": missing_arrays},
             "labelers": session.scalar(select(func.count(func.distinct(Label.labeler_id)))),
+            "labeler_model": None
+            if estimated_by is None
+            else {"reward_model_id": estimated_by.id, "model": estimates.get("model")},
             "tables": {
                 "labels.parquet": LABEL_SCHEMA.names,
                 "labelers.parquet": LABELER_SCHEMA.names,
@@ -440,7 +457,7 @@ DexPrefs {metadata["code_version"]} on {metadata["created_at"]}{
     } | one row per answer: labeler, choice, which trajectory was shown on the left, the preferred trajectory (null for not_sure), watch time, tags |
 | `labelers.parquet` | {
         counts.get("labelers", 0)
-    } | one row per labeler with labels here: name, role, label count, `profile` (JSON text; a synthetic teacher's criterion and noise parameters under `"teacher"`, null for people) |
+    } | one row per labeler with labels here: name, role, label count, `profile` (JSON text; a synthetic teacher's criterion and noise parameters under `"teacher"`, null for people), `rm_flip_probability` / `rm_temperature` (the labeler model's estimate of the reward model in `metadata.json` `labeler_model`, else null) |
 | `pairs.parquet` | {
         counts.get("pairs", 0)
     } | the pairs shown, with batch purpose (train / eval / gold), labels wanted and received |

@@ -1,10 +1,12 @@
-"""Label quality: gold accuracy, self-consistency on repeats, and agreement between labelers."""
+"""Label quality: gold accuracy, self-consistency on repeats, agreement between labelers, and the
+per-labeler estimates of the newest reward model trained with a labeler model."""
 
 from __future__ import annotations
 
 import statistics
 from collections import defaultdict
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -13,7 +15,8 @@ from server.db.base import utcnow
 from server.db.models import Choice
 from server.repositories import labels as labels_repo
 from server.repositories import login_throttle as throttle_repo
-from server.schemas.reports import LabelerQuality, LabelQualityReport, LockedAccount
+from server.repositories import reward_models as reward_models_repo
+from server.schemas.reports import LabelerModelSource, LabelerQuality, LabelQualityReport, LockedAccount
 
 A_BETTER, B_BETTER, NOT_SURE = 0, 1, 2
 
@@ -53,6 +56,31 @@ def krippendorff_alpha(outcomes_per_pair: list[list[int]]) -> float | None:
     if np.count_nonzero(counts.sum(axis=0)) < 2:
         return 1.0  # everyone gave the same single answer: perfect agreement, alpha is undefined
     return float(krippendorff.alpha(value_counts=counts, level_of_measurement="nominal"))
+
+
+@dataclass(frozen=True)
+class _Estimate:
+    flip_probability: float | None
+    temperature: float | None
+    labels: int | None
+
+
+def _labeler_estimates(metrics: dict[str, Any]) -> dict[int, _Estimate]:
+    """Labeler id -> its estimate, from the ``labeler_model`` entry of an RM's metrics (written by
+    the worker: ``{"model", "parameter", "labelers": [{"labeler_id", "labels", <parameter>}]}``)."""
+    estimates = metrics[reward_models_repo.LABELER_ESTIMATES_KEY]
+    parameter = estimates.get("parameter")
+    out: dict[int, _Estimate] = {}
+    for row in estimates.get("labelers", []):
+        labeler_id, value, labels = row.get("labeler_id"), row.get(parameter), row.get("labels")
+        if not isinstance(labeler_id, int) or not isinstance(value, int | float):
+            continue  # labels of no known labeler, or a non-finite value that JSON held as null
+        out[labeler_id] = _Estimate(
+            flip_probability=float(value) if parameter == "eps" else None,
+            temperature=float(value) if parameter == "beta" else None,
+            labels=labels if isinstance(labels, int) else None,
+        )
+    return out
 
 
 def label_quality(session: Session, iteration_id: int | None = None) -> LabelQualityReport:
@@ -98,6 +126,10 @@ def label_quality(session: Session, iteration_id: int | None = None) -> LabelQua
     def rate(part: int, whole: int) -> float | None:
         return part / whole if whole else None
 
+    rm = reward_models_repo.latest_with_labeler_estimates(session, iteration_id)
+    estimates = _labeler_estimates(rm.metrics) if rm is not None else {}
+    none = _Estimate(None, None, None)
+
     labelers = [
         LabelerQuality(
             labeler_id=labeler_id,
@@ -111,6 +143,9 @@ def label_quality(session: Session, iteration_id: int | None = None) -> LabelQua
             self_consistency=rate(t.consistent, t.repeats),
             shared_labels=t.shared,
             agreement=rate(t.agreed, t.shared),
+            rm_flip_probability=estimates.get(labeler_id, none).flip_probability,
+            rm_temperature=estimates.get(labeler_id, none).temperature,
+            rm_labels=estimates.get(labeler_id, none).labels,
         )
         for labeler_id, t in sorted(tallies.items())
     ]
@@ -123,4 +158,11 @@ def label_quality(session: Session, iteration_id: int | None = None) -> LabelQua
         ],
         pairs_with_two_or_more_labels=len(multi),
         krippendorff_alpha=krippendorff_alpha(multi),
+        labeler_model=None
+        if rm is None
+        else LabelerModelSource(
+            reward_model_id=rm.id,
+            iteration_id=rm.iteration_id,
+            labeler_model=str(rm.metrics[reward_models_repo.LABELER_ESTIMATES_KEY].get("model")),
+        ),
     )

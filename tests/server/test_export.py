@@ -74,3 +74,37 @@ def test_export_zip_holds_tables_arrays_and_card_matching_the_database(
 def test_export_of_unknown_batch_is_404(client, admin):
     assert client.get("/api/v1/exports/preferences?batch=999", headers=admin.headers).status_code == 404
     assert client.get("/api/v1/exports/preferences?format=csv", headers=admin.headers).status_code == 422
+
+
+def test_export_carries_the_newest_rm_labeler_estimates(client, admin, make_user, make_batch, db):
+    from server.db.models import RewardModel
+
+    make_batch(n_pairs=2, labels_per_pair=2)
+    ana, bo = make_user("labeler"), make_user("labeler")
+    for account in (ana, bo):
+        _label_everything(client, account)
+
+    def labelers_and_metadata():
+        response = client.get("/api/v1/exports/preferences", headers=admin.headers)
+        archive = zipfile.ZipFile(io.BytesIO(response.content))
+        table = pd.read_parquet(io.BytesIO(archive.read("labelers.parquet"))).set_index("labeler_id")
+        return table, json.loads(archive.read("metadata.json"))
+
+    table, metadata = labelers_and_metadata()
+    assert metadata["labeler_model"] is None and table["rm_flip_probability"].isna().all()
+    assert "rm_temperature" in metadata["tables"]["labelers.parquet"]
+
+    estimates = {
+        "model": "mistake",
+        "parameter": "eps",
+        "labelers": [{"labeler_id": bo.id, "labels": 2, "eps": 0.25}],
+    }
+    with db.session() as session:
+        row = RewardModel(status="ready", metrics={"labeler_model": estimates})
+        session.add(row)
+        session.commit()
+        rm_id = row.id
+    table, metadata = labelers_and_metadata()
+    assert metadata["labeler_model"] == {"reward_model_id": rm_id, "model": "mistake"}
+    assert table.loc[bo.id, "rm_flip_probability"] == 0.25
+    assert pd.isna(table.loc[ana.id, "rm_flip_probability"]) and table["rm_temperature"].isna().all()

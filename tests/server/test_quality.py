@@ -146,3 +146,72 @@ def test_labelers_page_for_admins_only(client, admin, make_user, make_batch):
     client.cookies.set("dexprefs_session", labeler.headers["Authorization"].split()[1])
     assert client.get("/admin/labelers").status_code == 403
     assert client.get("/api/v1/reports/labelers", headers=labeler.headers).status_code == 403
+
+
+def _estimates(model: str, values: dict[int, float]) -> dict:
+    parameter = {"mistake": "eps", "temperature": "beta"}[model]
+    return {
+        "model": model,
+        "parameter": parameter,
+        "labelers": [{"labeler_id": u, "labels": 10 + u, parameter: v} for u, v in values.items()]
+        + [{"labeler_id": None, "labels": 3, parameter: 0.3}],  # labels of no known labeler are skipped
+    }
+
+
+def test_report_shows_the_newest_rm_labeler_estimates_beside_agreement(
+    client, admin, make_user, make_batch, db
+):
+    from server.db.models import RewardModel
+
+    make_batch(n_pairs=2, labels_per_pair=2)
+    ana, bo = make_user("labeler", username="ana"), make_user("labeler", username="bo")
+    for account in (ana, bo):
+        while _answer(client, account, "a", db)[1] is not None:
+            pass
+    report = client.get("/api/v1/reports/labelers", headers=admin.headers).json()
+    assert report["labeler_model"] is None
+    assert all(r["rm_flip_probability"] is None and r["rm_temperature"] is None for r in report["labelers"])
+
+    with db.session() as session:
+        older = RewardModel(status="ready", metrics={"labeler_model": _estimates("mistake", {ana.id: 0.9})})
+        chosen = RewardModel(
+            status="ready",
+            metrics={"val_loss": 0.5, "labeler_model": _estimates("mistake", {ana.id: 0.04, bo.id: 0.31})},
+        )
+        session.add_all([older, chosen])
+        session.flush()
+        # Newer, but one has no estimates (trained with labeler_model none) and one is not ready.
+        session.add(RewardModel(status="ready", metrics={"val_loss": 0.4}))
+        session.add(
+            RewardModel(
+                status="training", metrics={"labeler_model": _estimates("temperature", {ana.id: 2.0})}
+            )
+        )
+        session.commit()
+        chosen_id = chosen.id
+
+    report = client.get("/api/v1/reports/labelers", headers=admin.headers).json()
+    assert report["labeler_model"] == {
+        "reward_model_id": chosen_id,
+        "iteration_id": None,
+        "labeler_model": "mistake",
+    }
+    rows = {r["username"]: r for r in report["labelers"]}
+    assert (rows["ana"]["rm_flip_probability"], rows["ana"]["rm_labels"]) == (0.04, 10 + ana.id)
+    assert (rows["bo"]["rm_flip_probability"], rows["bo"]["rm_labels"]) == (0.31, 10 + bo.id)
+    assert rows["ana"]["rm_temperature"] is None and rows["ana"]["agreement"] == 1.0
+
+    with db.session() as session:
+        session.add(
+            RewardModel(status="ready", metrics={"labeler_model": _estimates("temperature", {bo.id: 0.25})})
+        )
+        session.commit()
+    report = client.get("/api/v1/reports/labelers", headers=admin.headers).json()
+    rows = {r["username"]: r for r in report["labelers"]}
+    assert report["labeler_model"]["labeler_model"] == "temperature"
+    assert rows["bo"]["rm_temperature"] == 0.25 and rows["bo"]["rm_flip_probability"] is None
+    assert rows["ana"]["rm_temperature"] is None  # not in that RM's training split
+
+    client.cookies.set("dexprefs_session", admin.headers["Authorization"].split()[1])
+    page = client.get("/admin/labelers")
+    assert page.status_code == 200 and "RM &beta;" in page.text and "0.25" in page.text

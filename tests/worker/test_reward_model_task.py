@@ -63,6 +63,7 @@ def test_rm_trains_on_labels_from_the_api_and_downloads_as_torchscript(
     for label in labels:  # the target follows the preferred trajectory, never the shown side
         a_id, b_id = ab[label.pair_id]
         assert label.choice == ("a" if jerk[a_id] < jerk[b_id] else "b")
+        assert label.labeler == teacher.id
 
     with db.session() as session:
         row = RewardModel(config=TINY, status="created")
@@ -85,6 +86,41 @@ def test_rm_trains_on_labels_from_the_api_and_downloads_as_torchscript(
     module = torch.jit.load(str(tmp_path / f"reward-model-{rm_id}" / "reward_model.pt"))
     scores = module(torch.zeros(3, 352))
     assert scores.shape == (3,) and torch.all(scores.abs() <= 1)
+
+
+def test_labeler_model_estimates_reach_the_row_and_the_quality_report(client, admin, make_user, db, settings):
+    rng = np.random.default_rng(1)
+    ids = [_upload(client, admin, smooth_trajectory(rng, 20, n_hands=2, noise=0.1)) for _ in range(6)]
+    pairs = [[ids[i], ids[j]] for i in range(6) for j in range(i + 1, 6)]
+    body = {"purpose": "train", "pairs": pairs, "labels_per_pair": 2}
+    assert client.post("/api/v1/batches", headers=admin.headers, json=body).status_code == 201
+    ana, bo = make_user("labeler"), make_user("labeler")
+    for account, choice in ((ana, "left"), (bo, "right")):
+        while (shown := client.get("/api/v1/pairs/next", headers=account.headers)).status_code == 200:
+            payload = {"pair_id": shown.json()["pair_id"], "choice": choice, "client_token": uuid.uuid4().hex}
+            assert client.post("/api/v1/labels", headers=account.headers, json=payload).status_code == 201
+
+    with db.session() as session:
+        row = RewardModel(config={**TINY, "max_steps": 8, "eval_every": 4, "labeler_model": "mistake"})
+        session.add(row)
+        session.commit()
+        rm_id = row.id
+    metrics = train_reward_model_row(db, ArtifactStore(settings.artifacts_dir), rm_id)
+    estimates = metrics["labeler_model"]
+    assert estimates["model"] == "mistake" and {r["labeler_id"] for r in estimates["labelers"]} == {
+        ana.id,
+        bo.id,
+    }
+    eps = {r["labeler_id"]: r["eps"] for r in estimates["labelers"]}
+
+    report = client.get("/api/v1/reports/labelers", headers=admin.headers).json()
+    assert report["labeler_model"] == {
+        "reward_model_id": rm_id,
+        "iteration_id": None,
+        "labeler_model": "mistake",
+    }
+    shown = {r["labeler_id"]: r["rm_flip_probability"] for r in report["labelers"]}
+    assert shown == pytest.approx(eps) and all(0 <= v < 0.5 for v in shown.values())
 
 
 def test_download_of_unknown_or_unready_model(client, admin, db):
