@@ -345,6 +345,10 @@ class Simulation:
         tmp.write_text(json.dumps({"iterations": {str(key): v for key, v in sorted(started.items())}}))
         tmp.replace(self.progress_path)
 
+    def _remember_trained(self, train: ExportedBatch) -> None:
+        """Count a train batch's pairs as seen by the RM: held-out accuracy leaves them out."""
+        self.trained_pairs |= {frozenset((p["trajectory_a_id"], p["trajectory_b_id"])) for p in train.pairs}
+
     def _finished_record(self, k: int, iteration_id: int) -> dict[str, Any] | None:
         """The summary of iteration k from an earlier run, when it finished for this iteration id."""
         path = self.out_dir / f"iteration-{k}" / "summary.json"
@@ -405,7 +409,7 @@ class Simulation:
         if eval_batch is not None:
             batches.append(eval_batch)
         everything = merge(batches)
-        self.trained_pairs |= {frozenset((p["trajectory_a_id"], p["trajectory_b_id"])) for p in train.pairs}
+        self._remember_trained(train)
         unlabelled = [
             p["pair_id"]
             for p in everything.pairs
@@ -479,13 +483,10 @@ class Simulation:
             for k in range(1, self.config.iterations + 1):
                 earlier = started.get(k)
                 record = self._finished_record(k, earlier) if earlier is not None else None
-                if record is not None and earlier is not None:
+                if record is not None and earlier is not None:  # (earlier: for the type checker)
                     # Finished before the kill: its train pairs still count as seen by the RM.
                     detail = self.api.json("GET", f"/api/v1/iterations/{earlier}")
-                    train = self._export(int(detail["batch_id"]))
-                    self.trained_pairs |= {
-                        frozenset((p["trajectory_a_id"], p["trajectory_b_id"])) for p in train.pairs
-                    }
+                    self._remember_trained(self._export(int(detail["batch_id"])))
                     parent_id = earlier
                     self.say(f"iteration {k} of {self.config.iterations}: id {earlier}, finished earlier")
                 else:

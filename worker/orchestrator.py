@@ -262,11 +262,9 @@ def _collecting(step: _Step) -> bool:
         own = [c for c in checkpoints if c.policy_id == policy.id]
         if not own:
             raise IterationFailed(f"policy {policy.id} ({policy.name}) has no checkpoint")
-        chosen, note = select_checkpoint(own)
-        if note is not None:
-            note = f"policy {policy.id}: {note}"
-        kept = chosen.kept and note is None
-        selected[str(policy.id)] = {"checkpoint_id": chosen.id, "step": chosen.step, "kept": bool(kept)}
+        chosen, fallback = select_checkpoint(own)
+        note = None if fallback is None else f"policy {policy.id}: {fallback}"
+        selected[str(policy.id)] = {"checkpoint_id": chosen.id, "step": chosen.step, "kept": fallback is None}
         jobs.append(_job(step, COLLECT, chosen.id, message=note))
     if selected != step.config.get("selected_checkpoints"):
         step.iteration.config = {**step.config, "selected_checkpoints": selected}

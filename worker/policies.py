@@ -89,8 +89,13 @@ def finetune_start(db: Database, store: ArtifactStore, parent_id: int) -> Path:
         iteration = session.get(Iteration, parent.iteration_id) if parent and parent.iteration_id else None
         selected = (iteration.config or {}).get("selected_checkpoints", {}) if iteration else {}
         choice = selected.get(str(parent_id))
-        row = session.get(Checkpoint, int(choice["checkpoint_id"])) if choice else None
-        if row is not None and row.path and store.path(row.path).is_dir():
+        if choice:
+            row = session.get(Checkpoint, int(choice["checkpoint_id"]))
+            if row is None or not row.path or not store.path(row.path).is_dir():
+                # Starting elsewhere would compare the child with trajectories of another policy.
+                raise RuntimeError(
+                    f"parent policy {parent_id}: its selected checkpoint {choice['checkpoint_id']} is gone"
+                )
             return store.path(row.path)
     last = latest_checkpoint(policy_run_dir(store, parent_id))
     if last is None:

@@ -121,3 +121,9 @@ def test_a_fine_tune_starts_from_the_checkpoint_its_parents_iteration_selected(d
         }
         session.commit()
     assert finetune_start(db, store, parent_id) == store.path(f"policies/{parent_id}/checkpoints/iter_000400")
+    # A selected checkpoint whose folder is gone is an error, not a silent start from another one.
+    (store.path(f"policies/{parent_id}/checkpoints/iter_000400") / "state.json").unlink()
+    store.path(f"policies/{parent_id}/checkpoints/iter_000400/model.safetensors").unlink()
+    store.path(f"policies/{parent_id}/checkpoints/iter_000400").rmdir()
+    with pytest.raises(RuntimeError, match="selected checkpoint .* is gone"):
+        finetune_start(db, store, parent_id)

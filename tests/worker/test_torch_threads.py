@@ -20,9 +20,8 @@ def restore_threads():
 @pytest.mark.parametrize("threads", [1, 3])
 def test_the_worker_start_signals_set_torch_threads_from_the_settings(monkeypatch, restore_threads, threads):
     monkeypatch.setattr(celery_app, "get_settings", lambda: Settings(torch_threads=threads))
-    torch.set_num_threads(2 if threads != 2 else 1)
     for signal in (worker_init, worker_process_init):
-        torch.set_num_threads(2 if threads != 2 else 1)
+        torch.set_num_threads(2)  # a value the settings do not ask for, so the signal must change it
         signal.send(sender=None)
         assert torch.get_num_threads() == threads
 
