@@ -29,8 +29,8 @@ run: venv
 test: venv
 	@scripts/system-deps.sh test
 	@scripts/test-services.sh start
-	$(PY) -m pytest -q
-	DEXPREFS_TEST_DATABASE_URL=$(PG_URL) DEXPREFS_TEST_BROKER_URL=$(REDIS_URL) $(PY) -m pytest -q -m db
+	$(PY) -m pytest -q --durations=15
+	DEXPREFS_TEST_DATABASE_URL=$(PG_URL) DEXPREFS_TEST_BROKER_URL=$(REDIS_URL) $(PY) -m pytest -q -m db --durations=15
 
 lint: venv
 	$(VENV)/bin/ruff check .

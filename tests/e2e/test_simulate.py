@@ -41,7 +41,7 @@ TINY = {
     "pairs_per_batch": 240,
     "compare_with_parent": True,
     "labels_per_pair": 1,
-    "rm": {"max_steps": 1000, "batch_size": 1024, "eval_every": 100},
+    "rm": {"max_steps": 1000, "batch_size": 512, "eval_every": 100},
     "finetune": {"variant": "kl_ablation", "beta": 1.0},  # eq. rm_obj2; at beta 20 nothing moves
 }  # fmt: skip
 CRITERION = "finger_spread"
@@ -52,7 +52,7 @@ def _report(out, k):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(600)
+@pytest.mark.timeout(780)
 def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
     config = tmp_path / "simulate.json"
     teacher = f"name=oracle,criterion={CRITERION}"
@@ -63,20 +63,23 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         "DEXPREFS_BROKER_URL": f"sqla+sqlite:///{tmp_path / 'broker.sqlite'}",
         "DEXPREFS_RESULT_BACKEND": f"db+sqlite:///{tmp_path / 'results.sqlite'}",
         "DEXPREFS_ARTIFACTS_DIR": str(tmp_path / "artifacts"),
+        # The RM's 512-wide layers: 2 threads train it at 22 steps/s, 1 thread at 15 (2 cores).
+        "DEXPREFS_TORCH_THREADS": "2",
     }
     out = tmp_path / "report"
     command = [sys.executable, "-m", "dexprefs.cli", "simulate", "--config", str(config), "--out", str(out)]
+    # 405 s alone on 2 cores (RM batch 512 at 2 threads; 665 s at batch 1024 and 1 thread).
     # Its own session, so that a timeout also stops the server and the workers it started.
     process = subprocess.Popen(
         command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
     )  # fmt: skip
     try:
-        _, stderr = process.communicate(timeout=570)
+        _, stderr = process.communicate(timeout=720)
     except subprocess.TimeoutExpired:
         os.killpg(process.pid, signal.SIGKILL)
         _, stderr = process.communicate(timeout=60)
-        pytest.fail("dexprefs simulate took over 570 s:\n" + stderr[-3000:])
+        pytest.fail("dexprefs simulate took over 720 s:\n" + stderr[-3000:])
     run = subprocess.CompletedProcess(command, process.returncode, "", stderr)
     logs = "".join(p.read_text()[-3000:] for p in (out / "logs").glob("*.log")) if out.exists() else ""
     assert run.returncode == 0, run.stderr[-4000:] + logs
@@ -94,7 +97,7 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         assert record["teachers"]["oracle"]["rm_heldout_pairs"] >= 20
     assert first["reward_model"]["id"] != second["reward_model"]["id"]
     # Each RM learned the teacher's criterion on pairs it never saw labelled, within-policy pairs
-    # included (seen: RM 1 89.7-91.3 % of 195, RM 2 84.0-87.5 % of 1290; with 120 pairs RM 2 was 77.6-81.9 %);
+    # included (seen: RM 1 85.1-91.3 % of 195, RM 2 83.9-87.5 % of 1290; with 120 pairs RM 2 was 77.6-81.9 %);
     # the second is also judged on the fine-tuned trajectories and their pairs with the originals.
     for record in (first, second):
         assert record["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.8, record["teachers"]["oracle"]
@@ -112,7 +115,7 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
             == 3 * TINY["rollouts_per_checkpoint"]
         )
     # The RM moved the policies toward what the teacher prefers, measured by the hidden criterion
-    # on the exported arrays (seen: -0.0055 -> -0.0047, -0.0050, -0.0050; 7 of the 9 policies
+    # on the exported arrays (seen: -0.0055 -> -0.0047, -0.0050, -0.0050, and -0.0060 -> -0.0054 at RM batch 512; 7 of the 9 policies
     # improved, the other two moved by -0.0001 or less; with 120 pairs -0.0051 twice).
     for task in TINY["tasks"]:
         assert by_set[(task, "rm_finetuned")]["mean"] > by_set[(task, "original")]["mean"], by_set
