@@ -190,3 +190,64 @@ def test_an_answer_answered_with_a_5xx_is_sent_once_more_with_the_same_client_to
     assert page.inner_text("#count-today") == "2"
     # The answer that failed twice is not lost from view: the pair, still leased, is shown again.
     assert _visible_pair(page)["pair_id"] == tried[2][0]["pair_id"]
+
+
+def _two_pair_batch(base: str, client, admin) -> list[int]:
+    ids = [_upload(base, admin.headers, seed, frames=15) for seed in range(3)]
+    batch = {"purpose": "train", "pairs": [[ids[0], ids[1]], [ids[1], ids[2]]], "labels_per_pair": 1}
+    response = client.post("/api/v1/batches", headers=admin.headers, json=batch)
+    assert response.status_code == 201, response.text
+    return ids
+
+
+def test_leaving_the_page_hands_back_the_shown_and_the_prefetched_pair(
+    live_server, client, admin, make_user, page
+):
+    """Leases last 600 s here: another labeler gets both pairs at once only if pagehide released
+    the prefetched one as well as the one on screen."""
+    base = live_server.url
+    _two_pair_batch(base, client, admin)
+    first = make_user("labeler")
+    _login(page, base, first.username, first.password)
+    page.wait_for_function("() => window.dexprefsLabel.held.length === 2", timeout=15000)
+    held = sorted(page.evaluate("() => window.dexprefsLabel.held"))
+
+    page.goto("about:blank")  # pagehide
+    second = make_user("labeler")
+    served: list[int] = []
+    for _ in range(50):
+        response = httpx.get(f"{base}/api/v1/pairs/next", headers=second.headers, params={"exclude": served})
+        if response.status_code == 200:
+            served.append(response.json()["pair_id"])
+            if len(served) == 2:
+                break
+        else:
+            assert response.status_code == 204, response.text
+            page.wait_for_timeout(100)  # the keepalive DELETEs may still be on their way
+    assert sorted(served) == held
+
+
+def test_a_refused_answer_says_why_beside_the_next_pair(live_server, client, admin, make_user, page):
+    base = live_server.url
+    _two_pair_batch(base, client, admin)
+    labeler = make_user("labeler")
+    detail = "This pair already has all its labels."
+
+    def refuse(route: Route) -> None:
+        if route.request.method != "POST":
+            route.continue_()
+            return
+        route.fulfill(
+            status=409, content_type="application/json", body=f'{{"detail": "{detail}", "errors": []}}'
+        )
+
+    page.route("**/api/v1/labels", refuse)
+    _login(page, base, labeler.username, labeler.password)
+    page.wait_for_function("() => !document.getElementById('answer-left').disabled", timeout=15000)
+    shown = _visible_pair(page)["pair_id"]
+    page.keyboard.press("ArrowLeft")
+    page.wait_for_function(
+        f"() => {{ const c = window.dexprefsLabel.current; return c && c.pair.pair_id !== {shown} }}"
+    )
+    assert page.inner_text("#status") == detail
+    assert page.inner_text("#count-today") == "0"

@@ -16,6 +16,9 @@
   let upcoming = null;  // Promise of a prepared slot, or null
   let busy = false;
   let scrubbing = false;
+  // Pair ids this page holds a lease on (the one shown and the prefetched one): what pagehide
+  // hands back, so that another labeler is served them at once instead of after the lease expires.
+  const held = new Set();
 
   function makeSlot() {
     const root = document.createElement("div");
@@ -56,7 +59,9 @@
     const response = await api(`/api/v1/pairs/next${query}`);
     if (response.status === 204) return null;
     if (!response.ok) throw new Error(`could not get a pair (${response.status})`);
-    return response.json();
+    const pair = await response.json();
+    held.add(pair.pair_id);
+    return pair;
   }
 
   async function prepare(slot, exclude) {
@@ -77,7 +82,9 @@
     upcoming = prepare(freeSlot(), [current.pair.pair_id]).catch(() => null);
   }
 
-  function show(prepared) {
+  // `notice` is the outcome of the previous answer (a 409, "Not saved"); it stays on screen with
+  // the next pair instead of being cleared with the old one.
+  function show(prepared, notice = "") {
     if (current) { current.slot.player.stop(); current.slot.root.hidden = true; }
     if (!prepared) {
       current = null;
@@ -85,6 +92,7 @@
       el.task.textContent = "All done";
       el.meta.textContent = "";
       setAnswerable(false);
+      say(notice);
       setTimeout(start, 30000);
       return;
     }
@@ -99,10 +107,10 @@
     el.meta.textContent = `pair ${pair.pair_id}`;
     for (const box of document.querySelectorAll("input[name=tag]")) box.checked = false;
     if (pair.loadError) {
-      say(`Video problem: ${pair.loadError}. You may answer Not sure or skip with ↓.`);
+      say(`${notice ? notice + " " : ""}Video problem: ${pair.loadError}. You may answer Not sure or skip with ↓.`);
       setAnswerable(true);
     } else {
-      say("");
+      say(notice);
       setAnswerable(!config.requireFullView);
       slot.player.play();
     }
@@ -178,19 +186,22 @@
     };
     try {
       const response = await postAnswer(body);
+      let notice = "";
       // 200: an earlier try of this answer was stored, and its response was lost or a 5xx.
       if (response.status === 201 || response.status === 200) {
         el.count.textContent = String(Number(el.count.textContent) + 1);
+        held.delete(body.pair_id);  // the server ended the lease with the answer
       } else if (response.status === 409) {
-        say((await response.json()).detail);
+        notice = (await response.json()).detail;
+        held.delete(body.pair_id);  // the lease is gone or the pair needs no more labels
       } else if (!response.ok) {
-        say(`Not saved (${response.status}): ${(await response.text()).slice(0, 200)}`);
+        notice = `Not saved (${response.status}): ${(await response.text()).slice(0, 200)}`;
       }
       // The prefetch may have found nothing while this answer was pending; the answer itself can
       // queue a pair (a repeat), so ask once more before saying that nothing is left.
       const prefetched = upcoming ? await upcoming : null;
       upcoming = null;
-      show(prefetched || (await prepare(freeSlot(), [])));
+      show(prefetched || (await prepare(freeSlot(), [])), notice);
     } catch (err) {
       say(`Could not save your answer: ${err.message}. Try again.`);
       setAnswerable(true);
@@ -243,12 +254,13 @@
   });
 
   window.addEventListener("pagehide", () => {
-    for (const id of [current && current.pair.pair_id]) {
-      if (id) fetch(`/api/v1/pairs/${id}/lease`, { method: "DELETE", credentials: "same-origin", keepalive: true });
+    for (const id of held) {
+      fetch(`/api/v1/pairs/${id}/lease`, { method: "DELETE", credentials: "same-origin", keepalive: true });
     }
+    held.clear();
   });
 
-  window.dexprefsLabel = { get current() { return current; }, slots };
+  window.dexprefsLabel = { get current() { return current; }, get held() { return [...held]; }, slots };
   refreshCount();
   start();
 })();
