@@ -172,17 +172,16 @@ def up(
 def _ensure_admin(settings) -> str:  # type: ignore[no-untyped-def]
     """On first start, an ``admin`` account with a random password kept in the data directory
     (``DEXPREFS_DATA_DIR``, ``var/`` by default)."""
-    from sqlalchemy import func, select
-
-    from server.db.models import Role, User
+    from server.db.models import Role
     from server.db.session import Database
+    from server.repositories import users as users_repo
     from server.services.users import create_user
 
     note_file = settings.data_dir / "initial-admin-password"
     database = Database(settings)
     try:
         with database.session() as session:
-            if session.scalar(select(func.count(User.id))) == 0:
+            if users_repo.count(session) == 0:
                 password = secrets.token_urlsafe(12)
                 create_user(session, "admin", password, Role.admin)
                 note_file.parent.mkdir(parents=True, exist_ok=True)
@@ -231,11 +230,11 @@ def gold(
 ) -> None:
     """Make a gold batch: trajectories against copies with joint jitter (the original is better)."""
     from rich.progress import MofNCompleteColumn
-    from sqlalchemy import select
 
     from server.artifacts import ArtifactStore
-    from server.db.models import Batch, Pair
+    from server.db.models import Batch
     from server.db.session import Database
+    from server.repositories import batches as batches_repo
     from worker.gold import make_gold_batch
 
     settings = _settings()
@@ -244,10 +243,7 @@ def gold(
         with database.session() as session:
             if session.get(Batch, from_batch) is None:
                 raise fail(f"batch {from_batch} not found")
-            rows = session.execute(
-                select(Pair.trajectory_a_id, Pair.trajectory_b_id).where(Pair.batch_id == from_batch)
-            )
-            sources = list(dict.fromkeys(t for row in rows for t in row))[:pairs]
+            sources = batches_repo.trajectory_ids_by_first_pair(session, from_batch)[:pairs]
         columns = (TextColumn("gold pairs"), BarColumn(), MofNCompleteColumn())
         with Progress(*columns, console=console, transient=True) as progress:
             bar = progress.add_task("gold", total=len(sources))
@@ -424,10 +420,9 @@ def _simulation_accounts(settings) -> tuple[str, str, str]:  # type: ignore[no-u
     """An admin for the simulation and the teachers' password, kept in the data directory."""
     import json
 
-    from sqlalchemy import select
-
-    from server.db.models import Role, User
+    from server.db.models import Role
     from server.db.session import Database
+    from server.repositories import users as users_repo
     from server.security import hash_password
     from server.services.users import create_user
 
@@ -438,7 +433,7 @@ def _simulation_accounts(settings) -> tuple[str, str, str]:  # type: ignore[no-u
     database = Database(settings)
     try:
         with database.session() as session:
-            user = session.scalars(select(User).where(User.username == "simulate-admin")).one_or_none()
+            user = users_repo.by_username(session, "simulate-admin")
             if user is None:
                 create_user(session, "simulate-admin", accounts["admin_password"], Role.admin)
             elif not note.exists():

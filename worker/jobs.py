@@ -14,12 +14,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
-from sqlalchemy import select, update
-
 from server.config import Settings, get_settings
 from server.db.base import utcnow
 from server.db.models import Job, JobStatus
 from server.db.session import Database
+from server.repositories import jobs as repo
 
 
 def worker_database(settings: Settings | None = None) -> Database:
@@ -58,14 +57,12 @@ class JobHandle:
         if message is not None:
             values["message"] = message
         with self.db.session() as session:
-            session.execute(update(Job).where(Job.id == self.job_id).values(**values))
+            repo.set_fields(session, self.job_id, values)
             session.commit()
 
     def phase(self, name: str) -> None:
         with self.db.session() as session:
-            session.execute(
-                update(Job).where(Job.id == self.job_id).values(phase=name, heartbeat_at=utcnow())
-            )
+            repo.set_fields(session, self.job_id, {"phase": name, "heartbeat_at": utcnow()})
             session.commit()
 
 
@@ -77,16 +74,7 @@ def _claim(
         # transactions on SQLite begin as writers, which serialises them (worker_database).
         job = session.get(Job, job_id, with_for_update=True) if job_id is not None else None
         if job is None:
-            job = session.scalars(
-                select(Job)
-                .where(
-                    Job.kind == kind,
-                    Job.target_id == target_id,
-                    Job.status.in_([JobStatus.queued, JobStatus.running]),
-                )
-                .order_by(Job.id)
-                .with_for_update()
-            ).first()
+            job = repo.open_job_for_update(session, kind, target_id)
         if job is not None:
             reason = _why_not_claimable(job)
             if reason is not None:
@@ -150,7 +138,7 @@ def tracked_job(
     def beat() -> None:
         while not stop.wait(heartbeat_seconds):
             with db.session() as session:
-                session.execute(update(Job).where(Job.id == claimed).values(heartbeat_at=utcnow()))
+                repo.set_fields(session, claimed, {"heartbeat_at": utcnow()})
                 session.commit()
 
     thread = threading.Thread(target=beat, name=f"heartbeat-job-{claimed}", daemon=True)

@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import and_, or_, select
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
@@ -45,6 +44,7 @@ from server.db.models import (
 from server.db.session import Database, begin_write
 from server.repositories import batches as batches_repo
 from server.repositories import iterations as repo
+from server.repositories import jobs as jobs_repo
 from worker.evaluation import EVALUATE
 
 Send = Callable[..., None]
@@ -107,12 +107,7 @@ def task_args(job: Job, config: dict[str, Any]) -> tuple[Any, ...]:
 
 def _job(step: _Step, kind: str, target_id: int, message: str | None = None) -> Job:
     """The iteration's job for ``(kind, target_id)``; created and queued for sending when new."""
-    job = step.session.scalars(
-        select(Job)
-        .where(Job.iteration_id == step.iteration.id, Job.kind == kind, Job.target_id == target_id)
-        .order_by(Job.id.desc())
-        .limit(1)
-    ).first()
+    job = jobs_repo.latest_of_iteration(step.session, step.iteration.id, kind, target_id)
     if job is None:
         job = Job(
             kind=kind,
@@ -434,16 +429,14 @@ def reap_stale_jobs(
     outbox: list[tuple[str, tuple[Any, ...]]] = []
     with db.session() as session:
         begin_write(session)
-        query = select(Job).where(
-            Job.kind.in_(RESENDABLE),
-            or_(
-                and_(Job.status == JobStatus.running, Job.heartbeat_at < stale_before),
-                and_(Job.status == JobStatus.queued, Job.queued_at < queued_before),
-            ),
+        stale = jobs_repo.stale(
+            session,
+            RESENDABLE,
+            stale_before=stale_before,
+            queued_before=queued_before,
+            iteration_id=iteration_id,
         )
-        if iteration_id is not None:
-            query = query.where(Job.iteration_id == iteration_id)
-        for job in session.scalars(query.order_by(Job.id)):
+        for job in stale:
             iteration = session.get(Iteration, job.iteration_id) if job.iteration_id else None
             if iteration is not None and iteration.status in STOPPED:
                 continue

@@ -12,12 +12,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import delete, select
-
 from server.artifacts import ArtifactStore
 from server.db.base import utcnow
-from server.db.models import Checkpoint, Iteration, Policy, TrainingMetric, Trajectory, VideoStatus
+from server.db.models import Checkpoint, Iteration, Policy, Trajectory, VideoStatus
 from server.db.session import Database
+from server.repositories import iterations as iterations_repo
+from server.repositories import policies as policies_repo
 
 Progress = Callable[[int, int], None]
 
@@ -106,20 +106,7 @@ def finetune_start(db: Database, store: ArtifactStore, parent_id: int) -> Path:
 def finished_policies(db: Database, policy: Policy) -> list[int]:
     """Policies of the same set (iteration, task, kind) trained before this one: S of Alg. 1."""
     with db.session() as session:
-        return list(
-            session.scalars(
-                select(Policy.id)
-                .where(
-                    Policy.task == policy.task,
-                    Policy.kind == policy.kind,
-                    Policy.id < policy.id,
-                    Policy.iteration_id.is_(None)
-                    if policy.iteration_id is None
-                    else Policy.iteration_id == policy.iteration_id,
-                )
-                .order_by(Policy.id)
-            )
-        )
+        return policies_repo.earlier_in_set(session, policy)
 
 
 def train_policy_row(
@@ -150,31 +137,21 @@ def train_policy_row(
 
     def on_metrics(row: dict[str, Any]) -> None:
         with db.session() as session:
-            step = int(row["iteration"])
-            session.execute(
-                delete(TrainingMetric).where(
-                    TrainingMetric.policy_id == policy_id, TrainingMetric.step == step
-                )
-            )
-            session.add(
-                TrainingMetric(policy_id=policy_id, step=step, values=_json_safe(row), created_at=utcnow())
-            )
+            policies_repo.record_metrics(session, policy_id, int(row["iteration"]), _json_safe(row))
             session.commit()
 
     def on_checkpoint(path: Path, evaluation: Any) -> None:
         step = int(path.name.split("_")[-1])
         relative = path.relative_to(store.root).as_posix()
         with db.session() as session:
-            row = session.scalars(
-                select(Checkpoint).where(Checkpoint.policy_id == policy_id, Checkpoint.step == step)
-            ).one_or_none()
-            if row is None:
-                row = Checkpoint(policy_id=policy_id, step=step, path=relative, created_at=utcnow())
-                session.add(row)
-            row.path = relative
-            if evaluation is not None:
-                row.success_rate = float(evaluation.success_rate)
-                row.kept = bool(evaluation.kept)
+            policies_repo.save_checkpoint(
+                session,
+                policy_id,
+                step,
+                relative,
+                None if evaluation is None else float(evaluation.success_rate),
+                None if evaluation is None else bool(evaluation.kept),
+            )
             session.commit()
 
     result = train_policy(
@@ -201,11 +178,7 @@ def collect_checkpoint(
         checkpoint = session.get(Checkpoint, checkpoint_id)
         if checkpoint is None:
             raise ValueError(f"checkpoint {checkpoint_id} does not exist")
-        existing = list(
-            session.scalars(
-                select(Trajectory.id).where(Trajectory.checkpoint_id == checkpoint_id).order_by(Trajectory.id)
-            )
-        )
+        existing = [t.id for t in iterations_repo.trajectories_of_checkpoints(session, [checkpoint_id])]
         if existing:
             return existing
         policy = session.get(Policy, checkpoint.policy_id)

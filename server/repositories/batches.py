@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from sqlalchemy import insert
+from sqlalchemy import insert, select
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
@@ -42,3 +42,12 @@ def add_with_pairs(
     for start in range(0, len(rows), 5000):
         session.execute(insert(Pair), rows[start : start + 5000])
     return batch
+
+
+def trajectory_ids_by_first_pair(session: Session, batch_id: int) -> list[int]:
+    """The trajectories shown in the batch's pairs, each once, in the order of the first pair that
+    shows it (pair id, then side a before b)."""
+    rows = session.execute(
+        select(Pair.trajectory_a_id, Pair.trajectory_b_id).where(Pair.batch_id == batch_id).order_by(Pair.id)
+    )
+    return list(dict.fromkeys(t for row in rows for t in row))

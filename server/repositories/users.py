@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import bindparam, select
+from sqlalchemy import bindparam, func, select
 from sqlalchemy.orm import Session
 
 from server.db.models import Role, User
@@ -44,3 +44,8 @@ def add(session: Session, username: str, password_hash: str, role: Role) -> User
     session.add(user)
     session.flush()
     return user
+
+
+def count(session: Session) -> int:
+    """How many accounts exist, deactivated ones included."""
+    return int(session.scalar(select(func.count(User.id))) or 0)

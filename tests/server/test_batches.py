@@ -97,3 +97,17 @@ def test_gold_batch_needs_the_known_answer(client, admin, upload, db):
     assert ok.status_code == 201
     with db.session() as session:
         assert session.scalars(select(Pair.gold_preferred_id)).all() == [b]
+
+
+def test_gold_sources_are_the_batch_trajectories_in_first_pair_order(client, admin, upload, db):
+    """`dexprefs gold --from-batch` takes its sources from this query: each trajectory once, in the
+    order the batch first shows it, not sorted by id."""
+    from server.repositories import batches as batches_repo
+
+    a, b, c = (upload(seed=i) for i in range(3))
+    body = {"purpose": "train", "pairs": [[c, a], [a, b], [b, c]], "labels_per_pair": 1}
+    response = client.post("/api/v1/batches", headers=admin.headers, json=body)
+    assert response.status_code == 201, response.text
+    with db.session() as session:
+        assert batches_repo.trajectory_ids_by_first_pair(session, response.json()["id"]) == [c, a, b]
+        assert batches_repo.trajectory_ids_by_first_pair(session, response.json()["id"] + 1) == []
