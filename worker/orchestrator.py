@@ -55,6 +55,7 @@ TRAIN_POLICY = "ppo.train_policy"
 COLLECT = "sim.collect_trajectories"
 RENDER = "sim.render_trajectory"
 TRAIN_RM = "rm.train"
+SELECT_PAIRS = "rm.select_pairs"
 PHASE_JOB_KIND = {
     "training_policies": TRAIN_POLICY,
     "collecting": COLLECT,
@@ -68,7 +69,7 @@ QUEUED_SECONDS = 600.0
 DEFAULT_MAX_ATTEMPTS = 3
 STOPPED = ("cancelled", "failed")
 """Iteration statuses that want no more work: the reaper leaves their jobs alone."""
-RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, EVALUATE)
+RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, SELECT_PAIRS, EVALUATE)
 """Job kinds whose task is ``task(target_id, job_id, ...)``: the reaper can send them again."""
 
 
@@ -278,6 +279,26 @@ def _rendering(step: _Step) -> bool:
     return _settled(step, [_job(step, RENDER, t.id) for t in trajectories])
 
 
+def candidate_pairs(
+    trajectories: Sequence[tuple[int, str, int]],
+    tasks: list[str],
+    previous: Sequence[tuple[int, str, int]] = (),
+) -> dict[str, list[tuple[int, int]]]:
+    """Per task, every pair ``(a, b)`` of trajectory ids of that task and different policies from
+    ``(trajectory_id, task, policy_id)`` rows, each once.
+
+    ``previous`` (the parent iteration's rows) adds candidates ``(new, previous)``, never two
+    previous ones: the RM then also learns how the fine-tuned policies compare with the policies
+    they came from, which is where an exploited RM is wrong."""
+    candidates: dict[str, list[tuple[int, int]]] = {}
+    for task in tasks:
+        rows = [(tid, pid) for tid, t, pid in trajectories if t == task]
+        old = [(tid, pid) for tid, t, pid in previous if t == task]
+        candidates[task] = [(a, b) for i, (a, pa) in enumerate(rows) for b, pb in rows[i + 1 :] if pa != pb]
+        candidates[task] += [(a, b) for a, pa in rows for b, pb in old if pa != pb]
+    return candidates
+
+
 def sample_pairs(
     trajectories: list[tuple[int, str, int]],
     tasks: list[str],
@@ -285,19 +306,11 @@ def sample_pairs(
     seed: int,
     previous: Sequence[tuple[int, str, int]] = (),
 ) -> list[tuple[str, int, int]]:
-    """``n_pairs`` pairs ``(task, a, b)`` of the same task and different policies from
-    ``(trajectory_id, task, policy_id)`` rows, spread evenly over the tasks, without repeats.
-
-    ``previous`` (the parent iteration's rows) adds candidates ``(new, previous)``, never two
-    previous ones: the RM then also learns how the fine-tuned policies compare with the policies
-    they came from, which is where an exploited RM is wrong."""
+    """``n_pairs`` of the :func:`candidate_pairs` as ``(task, a, b)``, drawn uniformly, spread
+    evenly over the tasks, without repeats."""
     rng = random.Random(seed)
-    candidates: dict[str, list[tuple[int, int]]] = {}
+    candidates = candidate_pairs(trajectories, tasks, previous)
     for task in tasks:
-        rows = [(tid, pid) for tid, t, pid in trajectories if t == task]
-        old = [(tid, pid) for tid, t, pid in previous if t == task]
-        candidates[task] = [(a, b) for i, (a, pa) in enumerate(rows) for b, pb in rows[i + 1 :] if pa != pb]
-        candidates[task] += [(a, b) for a, pa in rows for b, pb in old if pa != pb]
         rng.shuffle(candidates[task])
     pairs: list[tuple[str, int, int]] = []
     while len(pairs) < n_pairs and any(candidates.values()):
@@ -312,18 +325,41 @@ def _rows(trajectories: list[Any]) -> list[tuple[int, str, int]]:
     return [(t.id, t.task, t.policy_id) for t in trajectories if t.policy_id is not None]
 
 
+def train_candidate_rows(
+    session: Session, iteration: Iteration
+) -> tuple[list[tuple[int, str, int]], list[tuple[int, str, int]]]:
+    """The ``(trajectory_id, task, policy_id)`` rows an iteration's train pairs are made of: its
+    own collected trajectories, and with ``compare_with_parent`` its parent's (else none)."""
+    rows = _rows(repo.trajectories_of_checkpoints(session, _selected_checkpoint_ids(iteration.config)))
+    previous: list[tuple[int, str, int]] = []
+    if iteration.config.get("compare_with_parent") and iteration.parent_id is not None:
+        parent = repo.by_id(session, iteration.parent_id)
+        assert parent is not None
+        previous = _rows(repo.trajectories_of_checkpoints(session, _selected_checkpoint_ids(parent.config)))
+    return rows, previous
+
+
+def scored_selection(session: Session, iteration: Iteration) -> RewardModel | None:
+    """The parent's ready RM when the iteration chooses its pairs by score (``pair_selection``
+    ``disagreement`` or ``entropy``); None when it draws them uniformly (also without a parent RM)."""
+    if iteration.config.get("pair_selection", "uniform") == "uniform" or iteration.parent_id is None:
+        return None
+    parent_rm = repo.reward_model_of(session, iteration.parent_id)
+    return parent_rm if parent_rm is not None and parent_rm.status == "ready" else None
+
+
 def _labeling(step: _Step) -> bool:
     iteration = step.iteration
     batch = repo.train_batch_of(step.session, iteration.id)
+    if batch is None and scored_selection(step.session, iteration) is not None:
+        # Scoring the candidates needs the RM (torch): a job of its own makes the batch.
+        if not _settled(step, [_job(step, SELECT_PAIRS, iteration.id)]):
+            return False
+        batch = repo.train_batch_of(step.session, iteration.id)
+        if batch is None:
+            raise IterationFailed("pair selection finished without making the train batch")
     if batch is None:
-        rows = _rows(repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(step.config)))
-        previous: list[tuple[int, str, int]] = []
-        if step.config.get("compare_with_parent") and iteration.parent_id is not None:
-            parent = repo.by_id(step.session, iteration.parent_id)
-            assert parent is not None
-            previous = _rows(
-                repo.trajectories_of_checkpoints(step.session, _selected_checkpoint_ids(parent.config))
-            )
+        rows, previous = train_candidate_rows(step.session, iteration)
         pairs = sample_pairs(
             rows, list(step.config["tasks"]), int(step.config["pairs_per_batch"]), iteration.id, previous
         )

@@ -20,6 +20,14 @@ from worker.training.rm.windows import LabelledPair
 from worker.training.rm.windows import Trajectory as RMTrajectory
 
 
+def rm_trajectory(store: ArtifactStore, npz_path: str, trajectory_id: int) -> RMTrajectory:
+    """A stored trajectory's ``joint_pos`` and ``actions`` as the RM sees them (keyed by its id)."""
+    with np.load(store.path(npz_path), allow_pickle=False) as arrays:
+        return RMTrajectory(
+            arrays["joint_pos"].astype(np.float32), arrays["actions"].astype(np.float32), key=trajectory_id
+        )
+
+
 def labelled_pairs(
     db: Database, store: ArtifactStore, purposes: tuple[BatchPurpose, ...] = (BatchPurpose.train,)
 ) -> list[LabelledPair]:
@@ -49,10 +57,7 @@ def labelled_pairs(
 
     def trajectory(tid: int) -> RMTrajectory:
         if tid not in cache:
-            with np.load(store.path(paths[tid]), allow_pickle=False) as arrays:
-                cache[tid] = RMTrajectory(
-                    arrays["joint_pos"].astype(np.float32), arrays["actions"].astype(np.float32), key=tid
-                )
+            cache[tid] = rm_trajectory(store, paths[tid], tid)
         return cache[tid]
 
     out = []

@@ -186,6 +186,10 @@ class Batch(Base):
     labels_per_pair: Mapped[int] = mapped_column(Integer)
     created_by_id: Mapped[int | None] = mapped_column(ForeignKey("user_account.id"), default=None)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    pair_selection: Mapped[str] = mapped_column(String(16), default="uniform", server_default="uniform")
+    """How the pairs were chosen: ``uniform``, or ``disagreement`` / ``entropy`` by the parent RM."""
+    uniform_share: Mapped[float | None] = mapped_column(Float, default=None)
+    """With a scored selection: the share of each task's pairs drawn uniformly instead."""
 
 
 class Pair(Base):
@@ -202,6 +206,10 @@ class Pair(Base):
     labels_missing: Mapped[int] = mapped_column(Integer)
     gold_preferred_id: Mapped[int | None] = mapped_column(ForeignKey("trajectory.id"), default=None)
     """For gold pairs: the trajectory whose answer is known to be better."""
+    selection_score: Mapped[float | None] = mapped_column(Float, default=None)
+    """With a scored selection: the pair's score under the batch's ``pair_selection``."""
+    selected_uniformly: Mapped[bool | None] = mapped_column(Boolean, default=None)
+    """With a scored selection: True for a pair of the uniform share, False for a top-scored one."""
     repeat_of_id: Mapped[int | None] = mapped_column(ForeignKey("pair.id"), default=None)
     """A repeat pair (shown later with swapped sides) points at the pair it repeats."""
     repeat_for_id: Mapped[int | None] = mapped_column(ForeignKey("user_account.id"), default=None)

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from sqlalchemy import insert, select
 from sqlalchemy.orm import Session
 
@@ -14,14 +16,24 @@ def add_with_pairs(
     pairs: list[tuple[str, int, int, int | None]],
     created_by_id: int | None,
     iteration_id: int | None,
+    *,
+    pair_selection: str = "uniform",
+    uniform_share: float | None = None,
+    selection: Sequence[tuple[float, bool]] | None = None,
 ) -> Batch:
-    """A batch and its pairs ``(task, trajectory_a_id, trajectory_b_id, gold_preferred_id)`` in one go."""
+    """A batch and its pairs ``(task, trajectory_a_id, trajectory_b_id, gold_preferred_id)`` in one go.
+
+    A scored selection also gives, per pair in the same order, ``(selection_score, selected_uniformly)``."""
+    if selection is not None and len(selection) != len(pairs):
+        raise ValueError(f"{len(selection)} selection scores for {len(pairs)} pairs")
     batch = Batch(
         purpose=purpose,
         size=len(pairs),
         labels_per_pair=labels_per_pair,
         created_by_id=created_by_id,
         iteration_id=iteration_id,
+        pair_selection=pair_selection,
+        uniform_share=uniform_share,
     )
     session.add(batch)
     session.flush()
@@ -36,8 +48,10 @@ def add_with_pairs(
             "labels_missing": labels_per_pair,
             "gold_preferred_id": gold,
             "created_at": now,
+            "selection_score": None if selection is None else float(selection[i][0]),
+            "selected_uniformly": None if selection is None else bool(selection[i][1]),
         }
-        for task, a, b, gold in pairs
+        for i, (task, a, b, gold) in enumerate(pairs)
     ]
     for start in range(0, len(rows), 5000):
         session.execute(insert(Pair), rows[start : start + 5000])

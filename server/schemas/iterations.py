@@ -104,6 +104,14 @@ class IterationCreate(BaseModel):
     """A later iteration's train pairs may also pair a new trajectory with one of the parent
     iteration's (other policy, same task), so the RM learns how fine-tuning changed the motion."""
     labels_per_pair: int = Field(default=1, ge=1, le=50)
+    pair_selection: Literal["uniform", "disagreement", "entropy"] = "uniform"
+    """How the train batch's pairs are chosen among the candidates: ``uniform``, or with the
+    parent's RM the pairs its ensemble members disagree on most (``disagreement``, which needs the
+    parent's ``rm.ensemble_size`` >= 2) or whose predicted preference is closest to 0.5
+    (``entropy``). An iteration without a parent RM draws uniformly."""
+    uniform_share: float = Field(default=0.25, ge=0, le=1)
+    """With ``disagreement`` or ``entropy``: the share of each task's pairs still drawn uniformly,
+    so that the RM keeps seeing the whole space."""
     rm: dict[str, Any] = Field(default_factory=dict)
     """RMTrainConfig of the iteration's reward model (plus ``ensemble_size``)."""
     parent_id: RowId | None = None

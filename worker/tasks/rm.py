@@ -1,4 +1,4 @@
-"""Celery task of the ``train`` queue for the reward model."""
+"""Celery tasks of the ``train`` queue for the reward model: training it, and choosing pairs with it."""
 
 from __future__ import annotations
 
@@ -19,5 +19,19 @@ def train(reward_model_id: int, job_id: int | None = None) -> dict[str, object]:
             return train_reward_model_row(
                 db, ArtifactStore(settings.artifacts_dir), reward_model_id, progress=job.progress
             )
+    finally:
+        db.dispose()
+
+
+@app.task(name="rm.select_pairs", acks_late=True)
+def select_pairs(iteration_id: int, job_id: int | None = None) -> dict[str, object]:
+    """Make an iteration's train batch from the candidates its parent's RM scores highest."""
+    from worker.pair_selection import select_train_pairs
+
+    settings = get_settings()
+    db = worker_database(settings)
+    try:
+        with tracked_job(db, "rm.select_pairs", iteration_id, job_id=job_id):
+            return select_train_pairs(db, ArtifactStore(settings.artifacts_dir), iteration_id)
     finally:
         db.dispose()
