@@ -622,3 +622,31 @@ def test_a_second_client_gets_the_png_without_a_second_rendering(client, admin, 
     first, second = (client.get(url, headers=admin.headers) for _ in range(2))
     assert first.status_code == second.status_code == 200
     assert first.content == second.content and len(calls) == 1
+
+
+def test_the_iteration_page_says_how_the_train_pairs_are_chosen(client, make_user, db):
+    config = {"tasks": ["HandOver"], "pairs_per_batch": 3}
+    with db.session() as session:
+        first = Iteration(index=1, status="done", config=config | {"pair_selection": "disagreement"})
+        session.add(first)
+        session.flush()
+        second = Iteration(
+            index=2, parent_id=first.id, status="created",
+            config=config | {"pair_selection": "disagreement", "uniform_share": 0.3},
+        )  # fmt: skip
+        uniform = Iteration(index=3, status="created", config=config)
+        session.add_all([second, uniform])
+        session.commit()
+        ids = first.id, second.id, uniform.id
+    _login(client, make_user("admin"))
+
+    def shown(iteration_id: int) -> str:
+        text = client.get(f"/admin/iterations/{iteration_id}").text
+        cell = text.split('data-field="pair_selection">')[1].split("</dd>")[0]
+        return " ".join(cell.replace('<span class="muted">', "").replace("</span>", "").split())
+
+    assert shown(ids[0]) == "uniform (disagreement asked for; it needs the parent's reward model)"
+    assert shown(ids[1]) == (
+        f"disagreement by iteration {ids[0]}'s reward model, 30 % of each task's pairs drawn uniformly"
+    )
+    assert shown(ids[2]) == "uniform"
