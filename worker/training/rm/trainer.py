@@ -320,10 +320,11 @@ class RewardModelTrainer:
         if noise is None:
             opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
         else:
-            opt = torch.optim.Adam(
-                [{"params": model.parameters()}, {"params": noise.parameters(), "lr": cfg.labeler_lr}],
-                lr=cfg.lr,
-            )
+            groups: list[dict[str, Any]] = [
+                {"params": model.parameters()},
+                {"params": noise.parameters(), "lr": cfg.labeler_lr},
+            ]
+            opt = torch.optim.Adam(groups, lr=cfg.lr)
         sched = torch.optim.lr_scheduler.StepLR(opt, step_size=cfg.lr_step_size, gamma=cfg.lr_gamma)
         gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
         n, b = self.train_ds.num_windows, cfg.batch_size
