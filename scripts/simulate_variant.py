@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/simulate_variant.py NAME '{"finetune": {"beta": 20}}' [--criterion jerk]
 
-The config is `TINY` of `tests/e2e/test_simulate.py`; each top-level key of the JSON replaces that
+The config is the iteration of `docs/results/smoke.json` (the e2e test's); each top-level key of the JSON replaces that
 key, except that dict values are merged into the dict already there. Two iterations, one oracle
 teacher, a fresh embedded database and broker under `/tmp/dexprefs-variants/NAME` (removed first).
 Prints, per iteration: the RM's held-out accuracy (all pairs, within one policy, across policies),
@@ -24,9 +24,9 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from tests.e2e.test_simulate import CRITERION, TINY  # noqa: E402
+SMOKE = json.loads((ROOT / "docs" / "results" / "smoke.json").read_text())
+TINY = SMOKE["iteration"]
+CRITERION = SMOKE["teachers"][0].split("criterion=")[1]
 
 
 def merged_config(overrides: dict[str, Any]) -> dict[str, Any]:

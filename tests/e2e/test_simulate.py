@@ -27,24 +27,13 @@ import pytest
 
 from tests.conftest import ROOT
 
-TINY = {
-    "tasks": ["HandOver"],
-    "seeds_per_task": 3,
-    "ppo": {
-        "num_envs": 8, "total_iterations": 10, "checkpoint_every": 10, "eval_episodes": 2,
-        "keep_success_threshold": 0.0, "actor_hidden": [32, 32], "critic_hidden": [32, 32],
-        "variant": "diversity",
-    },
-    "finetune_ppo": {"total_iterations": 100, "num_envs": 64, "variant": "none"},
-    "rollouts_per_checkpoint": 10,
-    "collect_deterministic": False,
-    "pairs_per_batch": 240,
-    "compare_with_parent": True,
-    "labels_per_pair": 1,
-    "rm": {"max_steps": 1000, "batch_size": 512, "eval_every": 100},
-    "finetune": {"variant": "kl_ablation", "beta": 1.0},  # eq. rm_obj2; at beta 20 nothing moves
-}  # fmt: skip
-CRITERION = "finger_spread"
+SMOKE = json.loads((ROOT / "docs" / "results" / "smoke.json").read_text())
+"""The smallest loop (`dexprefs simulate --config docs/results/smoke.json`): 3 tiny originals
+(10 PPO iterations, so they fail the task but differ), 10 sampled rollouts each, 240 pairs a
+batch, an RM of 1000 steps at batch 512, and a fine-tune of 100 iterations with eq. rm_obj2 at
+beta 1 (at beta 20 nothing moves)."""
+TINY = SMOKE["iteration"]
+CRITERION = SMOKE["teachers"][0].split("criterion=")[1]
 
 
 def _report(out, k):
@@ -54,9 +43,7 @@ def _report(out, k):
 @pytest.mark.slow
 @pytest.mark.timeout(780)
 def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
-    config = tmp_path / "simulate.json"
-    teacher = f"name=oracle,criterion={CRITERION}"
-    config.write_text(json.dumps({"iterations": 2, "teachers": [teacher], "iteration": TINY}))
+    config = ROOT / "docs" / "results" / "smoke.json"
     env = {k: v for k, v in os.environ.items() if not k.startswith("DEXPREFS_")} | {
         "DEXPREFS_DATA_DIR": str(tmp_path / "data"),  # the simulation's accounts file
         "DEXPREFS_DATABASE_URL": f"sqlite:///{tmp_path / 'dexprefs.sqlite'}",
