@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from sqlalchemy import Select, func, or_, select
@@ -27,6 +28,11 @@ def by_id(session: Session, iteration_id: int, *, for_update: bool = False) -> I
     if for_update:
         query = query.with_for_update()
     return session.scalars(query).one_or_none()
+
+
+def all_in_order(session: Session) -> list[Iteration]:
+    """Every iteration, oldest (lowest id) first."""
+    return list(session.scalars(select(Iteration).order_by(Iteration.id)))
 
 
 def listed(session: Session, limit: int = 100) -> list[Iteration]:
@@ -107,6 +113,21 @@ def batches_of(session: Session, iteration_id: int, purpose: BatchPurpose) -> li
             .order_by(Batch.id)
         )
     )
+
+
+def train_eval_batches_of(
+    session: Session, iteration_ids: Sequence[int]
+) -> list[tuple[int, BatchPurpose, int]]:
+    """``(iteration_id, purpose, batch_id)`` of the train and eval batches of these iterations, by
+    batch id."""
+    rows = session.execute(
+        select(Batch.iteration_id, Batch.purpose, Batch.id)
+        .where(
+            Batch.iteration_id.in_(iteration_ids), Batch.purpose.in_((BatchPurpose.train, BatchPurpose.eval))
+        )
+        .order_by(Batch.id)
+    ).all()
+    return [(row[0], row[1], row[2]) for row in rows]
 
 
 def eval_batch_of(session: Session, iteration_id: int) -> Batch | None:

@@ -1,4 +1,5 @@
-"""SQL of job rows: claiming, progress and heartbeats (worker), the reaper's search (orchestrator)."""
+"""SQL of job rows: claiming, progress and heartbeats (worker), the reaper's search (orchestrator),
+cancelling an iteration's open jobs (API)."""
 
 from __future__ import annotations
 
@@ -60,3 +61,12 @@ def stale(
     if iteration_id is not None:
         query = query.where(Job.iteration_id == iteration_id)
     return list(session.scalars(query.order_by(Job.id)))
+
+
+def cancel_open_of_iteration(session: Session, iteration_id: int, error: str, now: datetime) -> None:
+    """Mark the iteration's queued and running jobs cancelled with ``error``, finished at ``now``."""
+    session.execute(
+        update(Job)
+        .where(Job.iteration_id == iteration_id, Job.status.in_((JobStatus.queued, JobStatus.running)))
+        .values(status=JobStatus.cancelled, error=error, finished_at=now)
+    )

@@ -84,3 +84,22 @@ def quality_rows(session: Session, iteration_id: int | None = None) -> list[tupl
     if iteration_id is not None:
         query = query.join(Batch, Batch.id == Pair.batch_id).where(Batch.iteration_id == iteration_id)
     return [tuple(row) for row in session.execute(query)]
+
+
+def labeler_count(session: Session) -> int:
+    """How many distinct labelers have labelled anything (all labels, every batch)."""
+    return int(session.scalar(select(func.count(func.distinct(Label.labeler_id)))) or 0)
+
+
+def iteration_label_times(session: Session, iteration_id: int) -> list[tuple[int, str, datetime]]:
+    """``(labeler_id, username, created_at)`` per label on the iteration's batches (train and
+    eval), oldest first (ties by label id)."""
+    query = (
+        select(Label.labeler_id, User.username, Label.created_at)
+        .join(Pair, Pair.id == Label.pair_id)
+        .join(Batch, Batch.id == Pair.batch_id)
+        .join(User, User.id == Label.labeler_id)
+        .where(Batch.iteration_id == iteration_id)
+        .order_by(Label.created_at, Label.id)
+    )
+    return [(row[0], row[1], row[2]) for row in session.execute(query)]

@@ -260,5 +260,18 @@ def media_paths(session: Session, trajectory_ids: Sequence[int]) -> dict[int, tu
     return {row[0]: (row[1], row[2]) for row in rows}
 
 
+def holds_trajectory(session: Session, labeler_id: int, trajectory_id: int, now: datetime) -> bool:
+    """Whether the labeler holds an unexpired lease on a pair that shows the trajectory."""
+    holds = exists().where(
+        and_(
+            Lease.pair_id == Pair.id,
+            Lease.labeler_id == labeler_id,
+            Lease.expires_at > now,
+            or_(Pair.trajectory_a_id == trajectory_id, Pair.trajectory_b_id == trajectory_id),
+        )
+    )
+    return bool(session.scalar(select(holds)))
+
+
 def release(session: Session, lease: Lease) -> None:
     session.delete(lease)

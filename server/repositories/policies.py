@@ -1,11 +1,12 @@
-"""SQL of a policy's training: its set (Alg. 1's S), its metric rows and its checkpoint rows."""
+"""SQL of a policy's training: its set (Alg. 1's S), its metric rows and its checkpoint rows; policy
+rows by id and the metric rows the dashboard's learning curves read."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping, Sequence
 from typing import Any
 
-from sqlalchemy import delete, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
@@ -55,3 +56,33 @@ def save_checkpoint(
     if kept is not None:
         row.kept = kept
     return row
+
+
+def by_ids(session: Session, ids: Collection[int]) -> list[Policy]:
+    """The policies with these ids, by id."""
+    if not ids:
+        return []
+    return list(session.scalars(select(Policy).where(Policy.id.in_(ids)).order_by(Policy.id)))
+
+
+def metrics_version(session: Session, policy_ids: Sequence[int]) -> tuple[int, int | None]:
+    """``(count, largest id)`` of the metric rows of these policies: one aggregate, no rows loaded."""
+    count, last_id = session.execute(
+        select(func.count(TrainingMetric.id), func.max(TrainingMetric.id)).where(
+            TrainingMetric.policy_id.in_(policy_ids)
+        )
+    ).one()
+    return count, last_id
+
+
+def metrics_of(session: Session, policy_ids: Sequence[int]) -> list[TrainingMetric]:
+    """The metric rows of these policies, by policy and then step."""
+    if not policy_ids:
+        return []
+    return list(
+        session.scalars(
+            select(TrainingMetric)
+            .where(TrainingMetric.policy_id.in_(policy_ids))
+            .order_by(TrainingMetric.policy_id, TrainingMetric.step)
+        )
+    )

@@ -1,4 +1,5 @@
-"""SQL of reward-model rows read outside an iteration: the labeler estimates of the latest RM."""
+"""SQL of reward-model rows read outside an iteration: the list of all RMs, the labeler estimates
+of the latest RM."""
 
 from __future__ import annotations
 
@@ -9,6 +10,11 @@ from server.db.models import RewardModel
 
 LABELER_ESTIMATES_KEY = "labeler_model"
 """The key of ``reward_model.metrics`` that holds a labeler model's per-labeler estimates."""
+
+
+def all_in_order(session: Session) -> list[RewardModel]:
+    """Every reward model, oldest (lowest id) first."""
+    return list(session.scalars(select(RewardModel).order_by(RewardModel.id)))
 
 
 def latest_with_labeler_estimates(session: Session, iteration_id: int | None = None) -> RewardModel | None:

@@ -15,12 +15,13 @@ from datetime import datetime, timedelta
 from typing import Any
 
 from pydantic import BaseModel
-from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
-from server.db.models import Batch, BatchPurpose, Iteration, Label, Pair, Policy, TrainingMetric, User
+from server.db.models import BatchPurpose, Iteration, Policy, TrainingMetric
 from server.repositories import iterations as iterations_repo
+from server.repositories import labels as labels_repo
+from server.repositories import policies as policies_repo
 from server.services import plots
 from server.services.errors import NotFound
 
@@ -81,11 +82,7 @@ def _curve_policies(session: Session, iteration_id: int) -> tuple[list[Policy], 
     own = iterations_repo.policies_of(session, iteration_id)
     own_ids = {p.id for p in own}
     parent_ids = {p.parent_id for p in own if p.parent_id is not None} - own_ids
-    parents = (
-        list(session.scalars(select(Policy).where(Policy.id.in_(parent_ids)).order_by(Policy.id)))
-        if parent_ids
-        else []
-    )
+    parents = policies_repo.by_ids(session, parent_ids)
     return own, parents
 
 
@@ -97,11 +94,7 @@ def learning_curves_etag(session: Session, iteration_id: int) -> str | None:
     ids = sorted(p.id for p in own + parents)
     if not ids:
         return None
-    count, last_id = session.execute(
-        select(func.count(TrainingMetric.id), func.max(TrainingMetric.id)).where(
-            TrainingMetric.policy_id.in_(ids)
-        )
-    ).one()
+    count, last_id = policies_repo.metrics_version(session, ids)
     if not count:
         return None
     key = f"curves:{plots.PLOTS_VERSION}:{iteration_id}:{ids}:{count}:{last_id}"
@@ -116,14 +109,8 @@ def learning_curves(session: Session, iteration_id: int) -> tuple[list[str], lis
     policies = own + parents
     own_ids = {p.id for p in own}
     rows: dict[int, list[TrainingMetric]] = defaultdict(list)
-    if policies:
-        query = (
-            select(TrainingMetric)
-            .where(TrainingMetric.policy_id.in_([p.id for p in policies]))
-            .order_by(TrainingMetric.policy_id, TrainingMetric.step)
-        )
-        for row in session.scalars(query):
-            rows[row.policy_id].append(row)
+    for row in policies_repo.metrics_of(session, [p.id for p in policies]):
+        rows[row.policy_id].append(row)
     last_step = {pid: metrics[-1].step for pid, metrics in rows.items() if metrics}
     keys = [key for key, _ in plots.CURVE_ROWS]
     curves = []
@@ -162,17 +149,9 @@ def throughput(session: Session, iteration_id: int, now: datetime | None = None)
     _iteration(session, iteration_id)
     now = now or utcnow()
     since = now - THROUGHPUT_WINDOW
-    query = (
-        select(Label.labeler_id, User.username, Label.created_at)
-        .join(Pair, Pair.id == Label.pair_id)
-        .join(Batch, Batch.id == Pair.batch_id)
-        .join(User, User.id == Label.labeler_id)
-        .where(Batch.iteration_id == iteration_id)
-        .order_by(Label.created_at, Label.id)
-    )
     names: dict[int, str] = {}
     times: dict[int, list[datetime]] = defaultdict(list)
-    for labeler_id, username, created_at in session.execute(query):
+    for labeler_id, username, created_at in labels_repo.iteration_label_times(session, iteration_id):
         names[labeler_id] = username
         times[labeler_id].append(created_at)
     labelers = [
@@ -205,11 +184,7 @@ def summaries(session: Session, iterations: Iterable[Any]) -> dict[int, Iteratio
     ids = [it.id for it in iterations]
     if not ids:
         return {}
-    batches = session.execute(
-        select(Batch.iteration_id, Batch.purpose, Batch.id)
-        .where(Batch.iteration_id.in_(ids), Batch.purpose.in_((BatchPurpose.train, BatchPurpose.eval)))
-        .order_by(Batch.id)
-    ).all()
+    batches = iterations_repo.train_eval_batches_of(session, ids)
     counts: dict[tuple[int, BatchPurpose], LabelCount] = {}
     for iteration_id, purpose, batch_id in batches:
         if (iteration_id, purpose) not in counts:  # the first one, as the report and progress read it

@@ -17,7 +17,8 @@ import json
 import subprocess
 import time
 import zipfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
 from importlib.metadata import PackageNotFoundError, version
@@ -26,11 +27,13 @@ from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
-from sqlalchemy import Select, func, select
 from sqlalchemy.orm import Session
 
 from server.artifacts import ArtifactStore, UnsafePathError
-from server.db.models import Batch, Iteration, Label, Pair, Policy, Trajectory, User
+from server.db.models import RewardModel
+from server.repositories import exports as exports_repo
+from server.repositories import iterations as iterations_repo
+from server.repositories import labels as labels_repo
 from server.repositories import reward_models as reward_models_repo
 
 CHUNK_ROWS = 20_000
@@ -175,245 +178,221 @@ class _Counted:
 def stream_preferences(
     open_session: Callable[[], Session], store: ArtifactStore, batch_id: int | None
 ) -> Iterator[bytes]:
+    """The export zip of ``batch_id``'s pairs (None: every pair), as compressed bytes while it is
+    written: the five Parquet tables, the arrays, ``configs.json``, ``metadata.json``, the card."""
     sink = _Sink()
     with (
         open_session() as session,
         zipfile.ZipFile(sink, mode="w", compression=zipfile.ZIP_DEFLATED) as archive,
     ):
-        pair_filter = [Pair.batch_id == batch_id] if batch_id is not None else []
         counts: dict[str, int] = {}
-
-        label_query = (
-            select(
-                Label.id,
-                Label.pair_id,
-                Pair.batch_id,
-                Pair.task,
-                Label.labeler_id,
-                User.username,
-                Label.choice,
-                Label.left_trajectory_id,
-                Pair.trajectory_a_id,
-                Pair.trajectory_b_id,
-                Label.preferred_trajectory_id,
-                Label.watch_ms,
-                Label.tags,
-                Label.created_at,
-            )
-            .join(Pair, Pair.id == Label.pair_id)
-            .join(User, User.id == Label.labeler_id)
-            .where(*pair_filter)
-            .order_by(Label.id)
-        )
-
-        def label_row(row: Sequence[Any]) -> dict[str, Any]:
-            (lid, pid, bid, task, uid, uname, choice, left, a, b, preferred, watch, tags, created) = row
-            return {
-                "label_id": lid,
-                "pair_id": pid,
-                "batch_id": bid,
-                "task": task,
-                "labeler_id": uid,
-                "labeler": uname,
-                "choice": str(choice),
-                "left_trajectory_id": left,
-                "right_trajectory_id": b if left == a else a,
-                "preferred_trajectory_id": preferred,
-                "watch_ms": watch,
-                "tags": list(tags or []),
-                "created_at": created,
-            }
-
-        yield from _write_table(
-            archive, sink, "labels.parquet", LABEL_SCHEMA, session, label_query, label_row, counts
-        )
-
-        per_labeler = (
-            select(Label.labeler_id, func.count(Label.id).label("labels"))
-            .join(Pair, Pair.id == Label.pair_id)
-            .where(*pair_filter)
-            .group_by(Label.labeler_id)
-            .subquery()
-        )
-        labeler_query = (
-            select(
-                User.id,
-                User.username,
-                User.role,
-                User.active,
-                per_labeler.c.labels,
-                User.profile,
-                User.created_at,
-            )
-            .join(per_labeler, per_labeler.c.labeler_id == User.id)
-            .order_by(User.id)
-        )
-
-        estimated_by = reward_models_repo.latest_with_labeler_estimates(session)
-        estimates = estimated_by.metrics[reward_models_repo.LABELER_ESTIMATES_KEY] if estimated_by else {}
-        parameter = estimates.get("parameter")  # "eps" (mistake) or "beta" (temperature)
-        estimate_of = {row.get("labeler_id"): row.get(parameter) for row in estimates.get("labelers", [])}
-
-        def labeler_row(row: Sequence[Any]) -> dict[str, Any]:
-            uid, uname, role, active, labels, profile, created = row
-            return {
-                "labeler_id": uid,
-                "labeler": uname,
-                "role": str(role),
-                "active": active,
-                "labels": labels,
-                "profile": json.dumps(profile, sort_keys=True) if profile is not None else None,
-                "created_at": created,
-                "rm_flip_probability": estimate_of.get(uid) if parameter == "eps" else None,
-                "rm_temperature": estimate_of.get(uid) if parameter == "beta" else None,
-            }
-
-        yield from _write_table(
-            archive, sink, "labelers.parquet", LABELER_SCHEMA, session, labeler_query, labeler_row, counts
-        )
-
-        pair_query = (
-            select(
-                Pair.id,
-                Pair.batch_id,
-                Batch.purpose,
-                Pair.task,
-                Pair.trajectory_a_id,
-                Pair.trajectory_b_id,
-                Pair.labels_wanted,
-                Pair.labels_wanted - Pair.labels_missing,
-                Pair.gold_preferred_id,
-                Pair.repeat_of_id,
-            )
-            .join(Batch, Batch.id == Pair.batch_id)
-            .where(*pair_filter)
-            .order_by(Pair.id)
-        )
-        yield from _write_table(
-            archive,
-            sink,
-            "pairs.parquet",
-            PAIR_SCHEMA,
-            session,
-            pair_query,
-            lambda r: dict(zip(PAIR_SCHEMA.names, [*r[:2], str(r[2]), *r[3:]], strict=True)),
-            counts,
-        )
-
-        in_pairs = (
-            select(Pair.trajectory_a_id)
-            .where(*pair_filter)
-            .union(select(Pair.trajectory_b_id).where(*pair_filter))
-        )
-        trajectory_query = (
-            select(
-                Trajectory.id,
-                Trajectory.task,
-                Trajectory.policy_id,
-                Trajectory.checkpoint_id,
-                Trajectory.seed,
-                Trajectory.length,
-                Trajectory.n_hands,
-                Trajectory.success,
-                Trajectory.episode_return,
-                Trajectory.npz_path,
-            )
-            .where(Trajectory.id.in_(in_pairs))
-            .order_by(Trajectory.id)
-        )
+        yield from _labels_table(archive, sink, session, batch_id, counts)
+        estimates = _LabelerEstimates.newest(session)
+        yield from _labelers_table(archive, sink, session, batch_id, estimates, counts)
+        yield from _pairs_table(archive, sink, session, batch_id, counts)
         arrays: list[tuple[int, str]] = []
-
-        def trajectory_row(row: Sequence[Any]) -> dict[str, Any]:
-            arrays.append((row[0], row[9]))
-            return dict(zip(TRAJECTORY_SCHEMA.names, [*row[:9], f"arrays/{row[0]}.npz"], strict=True))
-
-        yield from _write_table(
-            archive,
-            sink,
-            "trajectories.parquet",
-            TRAJECTORY_SCHEMA,
-            session,
-            trajectory_query,
-            trajectory_row,
-            counts,
-        )
-
-        policy_ids = select(Trajectory.policy_id).where(Trajectory.id.in_(in_pairs))
-        policy_query = (
-            select(
-                Policy.id,
-                Policy.iteration_id,
-                Policy.task,
-                Policy.seed,
-                Policy.kind,
-                Policy.name,
-                Policy.parent_id,
-            )
-            .where(Policy.id.in_(policy_ids))
-            .order_by(Policy.id)
-        )
-        yield from _write_table(
-            archive,
-            sink,
-            "policies.parquet",
-            POLICY_SCHEMA,
-            session,
-            policy_query,
-            lambda r: dict(zip(POLICY_SCHEMA.names, [*r[:4], str(r[4]), *r[5:]], strict=True)),
-            counts,
-        )
-
-        missing_arrays = 0
-        for trajectory_id, relative in arrays:
-            try:
-                source = store.path(relative)
-            except UnsafePathError:
-                source = None
-            if source is None or not source.is_file():
-                missing_arrays += 1
-                continue
-            # Stored, not deflated: float arrays hardly compress, and deflating them would cost most
-            # of the export's time.
-            entry = zipfile.ZipInfo(f"arrays/{trajectory_id}.npz", date_time=time.gmtime()[:6])
-            entry.compress_type = zipfile.ZIP_STORED
-            with open(source, "rb") as src, archive.open(entry, "w", force_zip64=True) as dst:
-                while block := src.read(1 << 20):
-                    dst.write(block)
-                    yield sink.take()
-
-        configs = {
-            "iterations": [
-                {"id": it.id, "index": it.index, "parent_id": it.parent_id, "config": it.config}
-                for it in session.scalars(select(Iteration).order_by(Iteration.id))
-            ],
-            "policies": [
-                {"id": p.id, "config": p.config}
-                for p in session.scalars(select(Policy).where(Policy.id.in_(policy_ids)).order_by(Policy.id))
-            ],
-        }
-        archive.writestr("configs.json", json.dumps(configs, indent=2, default=str))
-        metadata = {
-            "format": "dexprefs-preferences/1",
-            "created_at": datetime.now(UTC).isoformat(),
-            "code_version": code_version(),
-            "batch_id": batch_id,
-            "counts": counts | {"arrays": len(arrays) - missing_arrays, "arrays_missing": missing_arrays},
-            "labelers": session.scalar(select(func.count(func.distinct(Label.labeler_id)))),
-            "labeler_model": None
-            if estimated_by is None
-            else {"reward_model_id": estimated_by.id, "model": estimates.get("model")},
-            "tables": {
-                "labels.parquet": LABEL_SCHEMA.names,
-                "labelers.parquet": LABELER_SCHEMA.names,
-                "pairs.parquet": PAIR_SCHEMA.names,
-                "trajectories.parquet": TRAJECTORY_SCHEMA.names,
-                "policies.parquet": POLICY_SCHEMA.names,
-            },
-        }
+        yield from _trajectories_table(archive, sink, session, batch_id, arrays, counts)
+        yield from _policies_table(archive, sink, session, batch_id, counts)
+        missing_arrays = yield from _write_arrays(archive, sink, store, arrays)
+        archive.writestr("configs.json", json.dumps(_configs(session, batch_id), indent=2, default=str))
+        metadata = _metadata(session, batch_id, counts, len(arrays), missing_arrays, estimates)
         archive.writestr("metadata.json", json.dumps(metadata, indent=2, default=str))
         archive.writestr("README.md", dataset_card(metadata))
         yield sink.take()
     yield sink.take()
+
+
+def _label_record(row: Sequence[Any]) -> dict[str, Any]:
+    """A row of ``exports_repo.label_rows`` as a ``labels.parquet`` record."""
+    (lid, pid, bid, task, uid, uname, choice, left, a, b, preferred, watch, tags, created) = row
+    return {
+        "label_id": lid,
+        "pair_id": pid,
+        "batch_id": bid,
+        "task": task,
+        "labeler_id": uid,
+        "labeler": uname,
+        "choice": str(choice),
+        "left_trajectory_id": left,
+        "right_trajectory_id": b if left == a else a,
+        "preferred_trajectory_id": preferred,
+        "watch_ms": watch,
+        "tags": list(tags or []),
+        "created_at": created,
+    }
+
+
+def _labels_table(
+    archive: zipfile.ZipFile, sink: _Sink, session: Session, batch_id: int | None, counts: dict[str, int]
+) -> Iterator[bytes]:
+    """``labels.parquet``: one row per label."""
+    rows = exports_repo.label_rows(session, batch_id, CHUNK_ROWS)
+    yield from _write_table(archive, sink, "labels.parquet", LABEL_SCHEMA, rows, _label_record, counts)
+
+
+@dataclass(frozen=True)
+class _LabelerEstimates:
+    """The per-labeler estimates of the newest reward model trained with a labeler model."""
+
+    reward_model: RewardModel | None
+    estimates: dict[str, Any]
+    parameter: str | None
+    """``"eps"`` (mistake) or ``"beta"`` (temperature)."""
+    of: dict[Any, Any]
+    """``{labeler_id: estimate}``."""
+
+    @classmethod
+    def newest(cls, session: Session) -> _LabelerEstimates:
+        estimated_by = reward_models_repo.latest_with_labeler_estimates(session)
+        estimates = estimated_by.metrics[reward_models_repo.LABELER_ESTIMATES_KEY] if estimated_by else {}
+        parameter = estimates.get("parameter")
+        estimate_of = {row.get("labeler_id"): row.get(parameter) for row in estimates.get("labelers", [])}
+        return cls(estimated_by, estimates, parameter, estimate_of)
+
+    def record(self, row: Sequence[Any]) -> dict[str, Any]:
+        """A row of ``exports_repo.labeler_rows`` as a ``labelers.parquet`` record."""
+        uid, uname, role, active, labels, profile, created = row
+        return {
+            "labeler_id": uid,
+            "labeler": uname,
+            "role": str(role),
+            "active": active,
+            "labels": labels,
+            "profile": json.dumps(profile, sort_keys=True) if profile is not None else None,
+            "created_at": created,
+            "rm_flip_probability": self.of.get(uid) if self.parameter == "eps" else None,
+            "rm_temperature": self.of.get(uid) if self.parameter == "beta" else None,
+        }
+
+
+def _labelers_table(
+    archive: zipfile.ZipFile,
+    sink: _Sink,
+    session: Session,
+    batch_id: int | None,
+    estimates: _LabelerEstimates,
+    counts: dict[str, int],
+) -> Iterator[bytes]:
+    """``labelers.parquet``: one row per labeler with labels in the export."""
+    rows = exports_repo.labeler_rows(session, batch_id, CHUNK_ROWS)
+    yield from _write_table(archive, sink, "labelers.parquet", LABELER_SCHEMA, rows, estimates.record, counts)
+
+
+def _pairs_table(
+    archive: zipfile.ZipFile, sink: _Sink, session: Session, batch_id: int | None, counts: dict[str, int]
+) -> Iterator[bytes]:
+    """``pairs.parquet``: one row per pair."""
+    rows = exports_repo.pair_rows(session, batch_id, CHUNK_ROWS)
+    yield from _write_table(
+        archive,
+        sink,
+        "pairs.parquet",
+        PAIR_SCHEMA,
+        rows,
+        lambda r: dict(zip(PAIR_SCHEMA.names, [*r[:2], str(r[2]), *r[3:]], strict=True)),
+        counts,
+    )
+
+
+def _trajectories_table(
+    archive: zipfile.ZipFile,
+    sink: _Sink,
+    session: Session,
+    batch_id: int | None,
+    arrays: list[tuple[int, str]],
+    counts: dict[str, int],
+) -> Iterator[bytes]:
+    """``trajectories.parquet``: one row per trajectory in the pairs; ``arrays`` gets each one's
+    ``(trajectory_id, npz_path)``."""
+
+    def trajectory_record(row: Sequence[Any]) -> dict[str, Any]:
+        arrays.append((row[0], row[9]))
+        return dict(zip(TRAJECTORY_SCHEMA.names, [*row[:9], f"arrays/{row[0]}.npz"], strict=True))
+
+    rows = exports_repo.trajectory_rows(session, batch_id, CHUNK_ROWS)
+    yield from _write_table(
+        archive, sink, "trajectories.parquet", TRAJECTORY_SCHEMA, rows, trajectory_record, counts
+    )
+
+
+def _policies_table(
+    archive: zipfile.ZipFile, sink: _Sink, session: Session, batch_id: int | None, counts: dict[str, int]
+) -> Iterator[bytes]:
+    """``policies.parquet``: one row per policy of those trajectories."""
+    rows = exports_repo.policy_rows(session, batch_id, CHUNK_ROWS)
+    yield from _write_table(
+        archive,
+        sink,
+        "policies.parquet",
+        POLICY_SCHEMA,
+        rows,
+        lambda r: dict(zip(POLICY_SCHEMA.names, [*r[:4], str(r[4]), *r[5:]], strict=True)),
+        counts,
+    )
+
+
+def _write_arrays(
+    archive: zipfile.ZipFile, sink: _Sink, store: ArtifactStore, arrays: list[tuple[int, str]]
+) -> Generator[bytes, None, int]:
+    """``arrays/<trajectory_id>.npz`` for each stored file; returns how many were missing."""
+    missing_arrays = 0
+    for trajectory_id, relative in arrays:
+        try:
+            source = store.path(relative)
+        except UnsafePathError:
+            source = None
+        if source is None or not source.is_file():
+            missing_arrays += 1
+            continue
+        # Stored, not deflated: float arrays hardly compress, and deflating them would cost most
+        # of the export's time.
+        entry = zipfile.ZipInfo(f"arrays/{trajectory_id}.npz", date_time=time.gmtime()[:6])
+        entry.compress_type = zipfile.ZIP_STORED
+        with open(source, "rb") as src, archive.open(entry, "w", force_zip64=True) as dst:
+            while block := src.read(1 << 20):
+                dst.write(block)
+                yield sink.take()
+    return missing_arrays
+
+
+def _configs(session: Session, batch_id: int | None) -> dict[str, Any]:
+    """``configs.json``: every iteration's config and those of the exported policies."""
+    return {
+        "iterations": [
+            {"id": it.id, "index": it.index, "parent_id": it.parent_id, "config": it.config}
+            for it in iterations_repo.all_in_order(session)
+        ],
+        "policies": [{"id": p.id, "config": p.config} for p in exports_repo.policies(session, batch_id)],
+    }
+
+
+def _metadata(
+    session: Session,
+    batch_id: int | None,
+    counts: dict[str, int],
+    arrays: int,
+    missing_arrays: int,
+    estimates: _LabelerEstimates,
+) -> dict[str, Any]:
+    """``metadata.json``: format, code version, batch, row counts, labeler model, column names."""
+    return {
+        "format": "dexprefs-preferences/1",
+        "created_at": datetime.now(UTC).isoformat(),
+        "code_version": code_version(),
+        "batch_id": batch_id,
+        "counts": counts | {"arrays": arrays - missing_arrays, "arrays_missing": missing_arrays},
+        "labelers": labels_repo.labeler_count(session),
+        "labeler_model": None
+        if estimates.reward_model is None
+        else {"reward_model_id": estimates.reward_model.id, "model": estimates.estimates.get("model")},
+        "tables": {
+            "labels.parquet": LABEL_SCHEMA.names,
+            "labelers.parquet": LABELER_SCHEMA.names,
+            "pairs.parquet": PAIR_SCHEMA.names,
+            "trajectories.parquet": TRAJECTORY_SCHEMA.names,
+            "policies.parquet": POLICY_SCHEMA.names,
+        },
+    }
 
 
 def _write_table(
@@ -421,8 +400,7 @@ def _write_table(
     sink: _Sink,
     name: str,
     schema: pa.Schema,
-    session: Session,
-    query: Select[Any],
+    chunks: Iterable[Sequence[Sequence[Any]]],
     to_row: Callable[[Sequence[Any]], dict[str, Any]],
     counts: dict[str, int],
 ) -> Iterator[bytes]:
@@ -430,8 +408,7 @@ def _write_table(
     with archive.open(name, "w", force_zip64=True) as raw:
         entry = _Counted(raw)
         with pq.ParquetWriter(entry, schema) as writer:
-            result = session.execute(query.execution_options(yield_per=CHUNK_ROWS))
-            for chunk in result.partitions():
+            for chunk in chunks:
                 records = [to_row(row) for row in chunk]
                 writer.write_batch(pa.RecordBatch.from_pylist(records, schema=schema))
                 rows += len(records)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from datetime import timedelta
 
-from sqlalchemy import update
 from sqlalchemy.orm import Session
 
 from server.config import Settings
@@ -18,6 +17,7 @@ from server.db.session import begin_write
 from server.jobs import enqueue_after_commit
 from server.repositories import batches as batches_repo
 from server.repositories import iterations as repo
+from server.repositories import jobs as jobs_repo
 from server.schemas.iterations import (
     PHASES,
     TYPED,
@@ -198,11 +198,7 @@ def cancel(session: Session, iteration_id: int) -> Iteration:
         raise Conflict(f"iteration {iteration_id} is already {iteration.status}")
     iteration.status = "cancelled"
     iteration.updated_at = utcnow()
-    session.execute(
-        update(Job)
-        .where(Job.iteration_id == iteration_id, Job.status.in_((JobStatus.queued, JobStatus.running)))
-        .values(status=JobStatus.cancelled, error="iteration cancelled", finished_at=utcnow())
-    )
+    jobs_repo.cancel_open_of_iteration(session, iteration_id, error="iteration cancelled", now=utcnow())
     session.commit()
     return iteration
 

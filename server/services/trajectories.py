@@ -10,13 +10,13 @@ import zipfile
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import and_, exists, or_, select
 from sqlalchemy.orm import Session
 
 from server.artifacts import ArtifactStore
 from server.db.base import utcnow
-from server.db.models import Lease, Pair, Role, Trajectory, VideoStatus
+from server.db.models import Role, Trajectory, VideoStatus
 from server.db.session import begin_write
+from server.repositories import leases as leases_repo
 from server.repositories import trajectories as trajectories_repo
 from server.repositories.users import Principal
 from server.services.errors import Invalid
@@ -217,13 +217,4 @@ def may_view(session: Session, user: Principal, trajectory_id: int) -> bool:
     """Admins see every trajectory; a labeler only the two of the pair they hold right now."""
     if user.role == Role.admin:
         return True
-    now = utcnow()
-    holds = exists().where(
-        and_(
-            Lease.pair_id == Pair.id,
-            Lease.labeler_id == user.id,
-            Lease.expires_at > now,
-            or_(Pair.trajectory_a_id == trajectory_id, Pair.trajectory_b_id == trajectory_id),
-        )
-    )
-    return bool(session.scalar(select(holds)))
+    return leases_repo.holds_trajectory(session, user.id, trajectory_id, utcnow())

@@ -1,10 +1,10 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
-from sqlalchemy import text
 
 from server.api.deps import DatabaseDep, SettingsDep
 from server.broker import broker_status, result_backend_status
+from server.repositories import health as health_repo
 from server.schemas.health import ComponentHealth, Health
 
 router = APIRouter(tags=["health"])
@@ -19,8 +19,7 @@ def healthz(db: DatabaseDep, settings: SettingsDep, response: Response):
     """Database, broker and result-backend reachability; 503 when any of them is down."""
     try:
         with db.engine.connect() as connection:
-            connection.execute(text("SELECT 1"))
-            revision = connection.execute(text("SELECT version_num FROM alembic_version")).scalar()
+            revision = health_repo.schema_revision(connection)
         database = ComponentHealth(ok=True, detail=f"{db.engine.dialect.name}, schema revision {revision}")
     except Exception as exc:  # noqa: BLE001  (any failure is reported, not raised)
         database = ComponentHealth(ok=False, detail=f"{exc.__class__.__name__}: {exc}"[:300])

@@ -5,10 +5,10 @@ import zipfile
 
 from fastapi import APIRouter, HTTPException, status
 from fastapi.responses import StreamingResponse
-from sqlalchemy import select
 
 from server.api.deps import AdminDep, ArtifactStoreDep, SessionDep
 from server.db.models import RewardModel
+from server.repositories import reward_models as reward_models_repo
 from server.schemas.errors import error_responses
 from server.schemas.ids import PathId
 from server.schemas.reward_models import RewardModelPublic
@@ -33,7 +33,7 @@ def to_public(row: RewardModel) -> RewardModelPublic:
 
 @router.get("", response_model=list[RewardModelPublic])
 def list_reward_models(session: SessionDep, _admin: AdminDep):
-    return [to_public(row) for row in session.scalars(select(RewardModel).order_by(RewardModel.id))]
+    return [to_public(row) for row in reward_models_repo.all_in_order(session)]
 
 
 @router.get("/{reward_model_id}", response_model=RewardModelPublic, responses=error_responses(404, 422))
