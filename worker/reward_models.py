@@ -11,11 +11,12 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from sqlalchemy import select
 
 from server.artifacts import ArtifactStore
-from server.db.models import Batch, BatchPurpose, Label, Pair, RewardModel, Trajectory
+from server.db.models import BatchPurpose, RewardModel
 from server.db.session import Database
+from server.repositories import labels as labels_repo
+from server.repositories import trajectories as trajectories_repo
 from worker.training.rm.windows import LabelledPair
 from worker.training.rm.windows import Trajectory as RMTrajectory
 
@@ -35,24 +36,9 @@ def labelled_pairs(
     preferred trajectory (the side it was shown on never reaches the trainer), with its labeler's
     user id."""
     with db.session() as session:
-        rows = session.execute(
-            select(
-                Label.pair_id,
-                Pair.repeat_of_id,
-                Pair.trajectory_a_id,
-                Pair.trajectory_b_id,
-                Label.preferred_trajectory_id,
-                Label.labeler_id,
-            )
-            .join(Pair, Pair.id == Label.pair_id)
-            .join(Batch, Batch.id == Pair.batch_id)
-            .where(Batch.purpose.in_(purposes))
-            .order_by(Label.id)
-        ).all()
+        rows = labels_repo.training_rows(session, purposes)
         needed = {t for row in rows for t in (row[2], row[3])}
-        paths = dict(
-            session.execute(select(Trajectory.id, Trajectory.npz_path).where(Trajectory.id.in_(needed))).all()
-        )
+        paths = {tid: row.npz_path for tid, row in trajectories_repo.by_ids(session, list(needed)).items()}
     cache: dict[int, RMTrajectory] = {}
 
     def trajectory(tid: int) -> RMTrajectory:

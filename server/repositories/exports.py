@@ -103,7 +103,8 @@ def labeler_rows(session: Session, batch_id: int | None, chunk_rows: int) -> Chu
 
 def pair_rows(session: Session, batch_id: int | None, chunk_rows: int) -> Chunks:
     """Per export pair, in id order: ``(pair_id, batch_id, batch purpose, task, trajectory_a_id,
-    trajectory_b_id, labels_wanted, labels received, gold_preferred_id, repeat_of_id)``."""
+    trajectory_b_id, labels_wanted, labels received, gold_preferred_id, repeat_of_id, the batch's
+    pair_selection, selection_score, selected_uniformly)``."""
     query = (
         select(
             Pair.id,
@@ -116,6 +117,9 @@ def pair_rows(session: Session, batch_id: int | None, chunk_rows: int) -> Chunks
             Pair.labels_wanted - Pair.labels_missing,
             Pair.gold_preferred_id,
             Pair.repeat_of_id,
+            Batch.pair_selection,
+            Pair.selection_score,
+            Pair.selected_uniformly,
         )
         .join(Batch, Batch.id == Pair.batch_id)
         .where(*_pair_filter(batch_id))

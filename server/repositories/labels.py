@@ -1,11 +1,12 @@
 from __future__ import annotations
 
+from collections.abc import Sequence
 from datetime import datetime
 
 from sqlalchemy import Row, bindparam, func, insert, select, update
 from sqlalchemy.orm import Session
 
-from server.db.models import Batch, Label, Pair, User
+from server.db.models import Batch, BatchPurpose, Label, Pair, User
 
 _pair = Pair.__table__
 _label = Label.__table__
@@ -103,3 +104,25 @@ def iteration_label_times(session: Session, iteration_id: int) -> list[tuple[int
         .order_by(Label.created_at, Label.id)
     )
     return [(row[0], row[1], row[2]) for row in session.execute(query)]
+
+
+def training_rows(
+    session: Session, purposes: Sequence[BatchPurpose]
+) -> list[tuple[int, int | None, int, int, int | None, int]]:
+    """Per label on pairs of batches of ``purposes``, in label order: ``(pair_id, repeat_of_id,
+    trajectory_a_id, trajectory_b_id, preferred_trajectory_id, labeler_id)``, what the RM trains on."""
+    query = (
+        select(
+            Label.pair_id,
+            Pair.repeat_of_id,
+            Pair.trajectory_a_id,
+            Pair.trajectory_b_id,
+            Label.preferred_trajectory_id,
+            Label.labeler_id,
+        )
+        .join(Pair, Pair.id == Label.pair_id)
+        .join(Batch, Batch.id == Pair.batch_id)
+        .where(Batch.purpose.in_(purposes))
+        .order_by(Label.id)
+    )
+    return [(row[0], row[1], row[2], row[3], row[4], row[5]) for row in session.execute(query)]

@@ -85,6 +85,9 @@ PAIR_SCHEMA = pa.schema(
         ("labels_count", pa.int64()),
         ("gold_preferred_id", pa.int64()),
         ("repeat_of_id", pa.int64()),
+        ("pair_selection", pa.string()),
+        ("selection_score", pa.float64()),
+        ("selected_uniformly", pa.bool_()),
     ]
 )
 TRAJECTORY_SCHEMA = pa.schema(
@@ -437,7 +440,7 @@ DexPrefs {metadata["code_version"]} on {metadata["created_at"]}{
     } | one row per labeler with labels here: name, role, label count, `profile` (JSON text; a synthetic teacher's criterion and noise parameters under `"teacher"`, null for people), `rm_flip_probability` / `rm_temperature` (the labeler model's estimate of the reward model in `metadata.json` `labeler_model`, else null) |
 | `pairs.parquet` | {
         counts.get("pairs", 0)
-    } | the pairs shown, with batch purpose (train / eval / gold), labels wanted and received |
+    } | the pairs shown, with batch purpose (train / eval / gold), labels wanted and received, and how a train batch chose them (`pair_selection`; with a scored selection each pair's `selection_score` and `selected_uniformly`) |
 | `trajectories.parquet` | {
         counts.get("trajectories", 0)
     } | task, policy, checkpoint, length, success, return; `arrays_file` names its arrays |

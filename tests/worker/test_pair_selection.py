@@ -4,8 +4,10 @@ real saved ensemble, no broker."""
 from __future__ import annotations
 
 import io
+import zipfile
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from sqlalchemy import select
@@ -98,7 +100,9 @@ def _labeling_child(db, store: ArtifactStore, config: dict, members: int) -> tup
         return child.id, ids
 
 
-def test_disagreement_selection_makes_the_batch_in_a_job_with_the_ensembles_top_pairs(db, settings):
+def test_disagreement_selection_makes_the_batch_in_a_job_with_the_ensembles_top_pairs(
+    db, settings, client, admin
+):
     store = ArtifactStore(settings.artifacts_dir)
     child_id, _ = _labeling_child(db, store, CONFIG, members=3)
     send = Outbox()
@@ -140,6 +144,19 @@ def test_disagreement_selection_makes_the_batch_in_a_job_with_the_ensembles_top_
         assert pair.selection_score == pytest.approx(
             expected[(pair.trajectory_a_id, pair.trajectory_b_id)], abs=1e-6
         )
+    # The export carries the strategy and every pair's score.
+    response = client.get(
+        f"/api/v1/exports/preferences?batch={batch.id}&format=parquet", headers=admin.headers
+    )
+    assert response.status_code == 200, response.text
+    exported = pd.read_parquet(
+        io.BytesIO(zipfile.ZipFile(io.BytesIO(response.content)).read("pairs.parquet"))
+    )
+    assert exported["pair_id"].tolist() == [p.id for p in pairs]
+    assert set(exported["pair_selection"]) == {"disagreement"}
+    assert exported["selection_score"].tolist() == [p.selection_score for p in pairs]
+    assert exported["selected_uniformly"].tolist() == [p.selected_uniformly for p in pairs]
+
     drawn = {(p.trajectory_a_id, p.trajectory_b_id) for p in pairs if p.selected_uniformly}
     left = sorted((v for k, v in expected.items() if k not in drawn), reverse=True)
     assert sorted(

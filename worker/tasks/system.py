@@ -5,9 +5,8 @@ from __future__ import annotations
 import os
 import socket
 
-from sqlalchemy import text
-
 from server.config import get_settings
+from server.repositories.health import schema_revision
 from worker.celery_app import app
 from worker.jobs import worker_database
 
@@ -18,7 +17,7 @@ def ping() -> dict[str, object]:
     database = worker_database(settings)
     try:
         with database.engine.connect() as connection:
-            revision = connection.execute(text("SELECT version_num FROM alembic_version")).scalar()
+            revision = schema_revision(connection)
     finally:
         database.dispose()
     return {"host": socket.gethostname(), "pid": os.getpid(), "schema": revision}
