@@ -74,6 +74,13 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
                 f"tasks: iteration {parent.id} has no policies of {', '.join(missing)} to fine-tune "
                 "(send from_scratch: true to train new ones)"
             )
+        parent_members = int((parent.config.get("rm") or {}).get("ensemble_size", 1))
+        if body.pair_selection == "disagreement" and parent_members < 2:
+            raise Invalid(
+                f"pair_selection: disagreement needs the parent's RM to be an ensemble, and iteration "
+                f"{parent.id} trains {parent_members} RM (rm.ensemble_size); use entropy, or a parent "
+                "with rm.ensemble_size >= 2"
+            )
     config = body.model_dump(exclude={"parent_id", "from_scratch"})
     iteration = Iteration(
         index=parent.index + 1 if parent is not None else repo.next_index(session),

@@ -316,3 +316,30 @@ def test_rm_labeler_model_is_accepted_and_an_unknown_one_refused(client, admin):
         and "rm.labeler_lr: Input should be greater than 0" in refused.json()["detail"]
     )
     assert client.get("/api/v1/iterations", headers=admin.headers).json()["count"] == 1
+
+
+def test_disagreement_selection_needs_a_parent_that_trained_an_ensemble(client, admin, db):
+    single = client.post("/api/v1/iterations", headers=admin.headers, json=BODY).json()["id"]
+    with db.session() as session:
+        session.get(Iteration, single).status = "done"
+        session.commit()
+    asked = BODY | {"pair_selection": "disagreement", "parent_id": single}
+    response = client.post("/api/v1/iterations", headers=admin.headers, json=asked)
+    assert response.status_code == 422
+    assert response.json()["detail"].startswith("pair_selection: disagreement needs the parent's RM")
+    entropy = client.post(
+        "/api/v1/iterations", headers=admin.headers, json=asked | {"pair_selection": "entropy"}
+    )
+    assert entropy.status_code == 202
+
+    ensemble = BODY | {"rm": {"ensemble_size": 3}, "from_scratch": True}
+    parent = client.post("/api/v1/iterations", headers=admin.headers, json=ensemble).json()["id"]
+    with db.session() as session:
+        session.get(Iteration, parent).status = "done"
+        session.commit()
+    child = client.post("/api/v1/iterations", headers=admin.headers, json=asked | {"parent_id": parent})
+    assert child.status_code == 202, child.text
+    detail = client.get(f"/api/v1/iterations/{child.json()['id']}", headers=admin.headers).json()
+    assert detail["config"]["pair_selection"] == "disagreement" and detail["config"]["uniform_share"] == 0.25
+    bad_share = client.post("/api/v1/iterations", headers=admin.headers, json=asked | {"uniform_share": 1.5})
+    assert bad_share.status_code == 422 and "uniform_share" in bad_share.json()["detail"]
