@@ -35,6 +35,7 @@ test: venv
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check server worker sim dexprefs tests bench
+	$(VENV)/bin/mypy
 
 services-start:
 	@scripts/test-services.sh start

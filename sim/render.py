@@ -256,7 +256,7 @@ def install_backend(prefer: str | None = None) -> GLBackend:
     from mujoco.rendering.classic import gl_context
 
     gl_context.GLContext = cls
-    mujoco.GLContext = cls  # type: ignore[attr-defined]
+    mujoco.GLContext = cls
     return be
 
 

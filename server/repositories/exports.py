@@ -40,7 +40,7 @@ def _policy_ids_in_pairs(batch_id: int | None) -> Select[Any]:
     return select(Trajectory.policy_id).where(Trajectory.id.in_(_trajectory_ids_in_pairs(batch_id)))
 
 
-def _chunks(session: Session, query: Select[Any], chunk_rows: int) -> Chunks:
+def _chunks(session: Session, query: Select[*tuple[Any, ...]], chunk_rows: int) -> Chunks:
     """The query's rows, ``chunk_rows`` at a time; it runs on the first ``next``."""
     result = session.execute(query.execution_options(yield_per=chunk_rows))
     yield from result.partitions()

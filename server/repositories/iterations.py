@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 from sqlalchemy import Select, func, or_, select
 from sqlalchemy.orm import Session, aliased
@@ -127,7 +127,7 @@ def train_eval_batches_of(
         )
         .order_by(Batch.id)
     ).all()
-    return [(row[0], row[1], row[2]) for row in rows]
+    return [(cast(int, row[0]), row[1], row[2]) for row in rows]  # iteration_id: filtered on
 
 
 def eval_batch_of(session: Session, iteration_id: int) -> Batch | None:
@@ -210,7 +210,7 @@ def labelled_train_tasks(session: Session, iteration_ids: list[int]) -> set[str]
     )
 
 
-def _decisive_pair_labels(*conditions: Any) -> tuple[Select[Any], Any, Any]:
+def _decisive_pair_labels(*conditions: Any) -> tuple[Select[*tuple[Any, ...]], Any, Any]:
     """Labels joined to their pair and both trajectories, repeat and gold pairs left out, in label
     order; also the two trajectory aliases (``a``, ``b``) for the caller's columns and filters."""
     ta, tb = aliased(Trajectory), aliased(Trajectory)
@@ -240,7 +240,7 @@ def eval_label_rows(
     if not batch_ids:
         return []
     query, _, _ = _decisive_pair_labels(Pair.batch_id.in_(batch_ids))
-    return [tuple(row) for row in session.execute(query)]  # type: ignore[misc]
+    return [tuple(row) for row in session.execute(query)]
 
 
 def comparison_rows(
@@ -256,7 +256,7 @@ def comparison_rows(
         Batch.purpose.in_((BatchPurpose.train, BatchPurpose.eval)),
         or_(ta.policy_id.in_(policy_ids), tb.policy_id.in_(policy_ids)),
     )
-    return [tuple(row[1:]) for row in session.execute(query)]  # type: ignore[misc]
+    return [tuple(row[1:]) for row in session.execute(query)]
 
 
 def pair_trajectory_ids(session: Session, batch_ids: list[int]) -> list[int]:

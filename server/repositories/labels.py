@@ -6,10 +6,11 @@ from datetime import datetime
 from sqlalchemy import Row, bindparam, func, insert, select, update
 from sqlalchemy.orm import Session
 
+from server.db.base import table_of
 from server.db.models import Batch, BatchPurpose, Label, Pair, User
 
-_pair = Pair.__table__
-_label = Label.__table__
+_pair = table_of(Pair)
+_label = table_of(Label)
 
 # The hot path of a submission, built once (see server/repositories/leases.py for why).
 _COUNT_ONE_MORE = (

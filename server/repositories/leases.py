@@ -23,6 +23,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
+from typing import Any
 
 from sqlalchemy import (
     Row,
@@ -39,14 +40,16 @@ from sqlalchemy import (
 )
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
-from sqlalchemy.sql.dml import Insert
+from sqlalchemy.sql.dml import ReturningInsert
+from sqlalchemy.sql.elements import BindParameter
 
+from server.db.base import table_of
 from server.db.models import Label, Lease, Pair, Trajectory
 
-lease_table = Lease.__table__
-pair_table = Pair.__table__
-label_table = Label.__table__
-trajectory_table = Trajectory.__table__
+lease_table = table_of(Lease)
+pair_table = table_of(Pair)
+label_table = table_of(Label)
+trajectory_table = table_of(Trajectory)
 
 
 @dataclass(frozen=True)
@@ -68,7 +71,7 @@ PAIR_COLUMNS = (
     pair_table.c.repeat_of_id,
 )
 
-_EXCLUDE = bindparam("exclude", expanding=True)
+_EXCLUDE: BindParameter[list[int]] = bindparam("exclude", expanding=True)
 
 _HELD_BY = (
     select(lease_table.c.pair_id, lease_table.c.left_trajectory_id)
@@ -128,7 +131,9 @@ def _candidates(lock: bool) -> Select:
 _CANDIDATES = {True: _candidates(lock=True), False: _candidates(lock=False)}
 
 
-def _acquire(insert: Callable[[Table], Insert]) -> Insert:
+def _acquire(
+    insert: Callable[[Table], postgresql.Insert | sqlite.Insert],
+) -> ReturningInsert[Any]:
     """The lease upsert, built with the dialect's ``insert`` (SQLite and PostgreSQL both have
     ``ON CONFLICT .. DO UPDATE .. WHERE``)."""
     statement = insert(lease_table).values(

@@ -8,9 +8,10 @@ from sqlalchemy import case, delete, func, select, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
+from server.db.base import table_of
 from server.db.models import LoginThrottle
 
-_throttle = LoginThrottle.__table__
+_throttle = table_of(LoginThrottle)
 
 
 def locked_until(session: Session, keys: list[str], now: datetime) -> datetime | None:

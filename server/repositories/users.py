@@ -5,9 +5,10 @@ from dataclasses import dataclass
 from sqlalchemy import bindparam, func, select
 from sqlalchemy.orm import Session
 
+from server.db.base import table_of
 from server.db.models import Role, User
 
-_user = User.__table__
+_user = table_of(User)
 
 
 @dataclass(frozen=True)

@@ -54,11 +54,10 @@ RETRY_AFTER_HEADER = {
 }
 
 
-def error_responses(
-    *codes: int, descriptions: Mapping[int, str] | None = None
-) -> dict[int | str, dict[str, Any]]:
+def error_responses(*codes: int, descriptions: Mapping[int, str] | None = None) -> dict[Any, dict[str, Any]]:
     """``responses=`` for a route or router: each status in ``codes`` answered with an
-    ``ErrorResponse``, described by ``descriptions`` or else by ``ERROR_DESCRIPTIONS``."""
+    ``ErrorResponse``, described by ``descriptions`` or else by ``ERROR_DESCRIPTIONS``. Keyed by
+    ``Any`` so that a route's own ``{200: ...} | error_responses(...)`` type-checks."""
     descriptions = descriptions or {}
     return {code: _declared(code, descriptions.get(code, ERROR_DESCRIPTIONS[code])) for code in codes}
 

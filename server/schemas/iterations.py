@@ -52,7 +52,12 @@ RM_FIELDS = frozenset(RMOverrides.model_fields)
 FINETUNE_FIELDS = frozenset(FinetuneOverrides.model_fields)
 """FinetuneRewardConfig fields."""
 
-TYPED = {"ppo": PPOOverrides, "finetune_ppo": PPOOverrides, "finetune": FinetuneOverrides, "rm": RMOverrides}
+TYPED: dict[str, type[PPOOverrides] | type[FinetuneOverrides] | type[RMOverrides]] = {
+    "ppo": PPOOverrides,
+    "finetune_ppo": PPOOverrides,
+    "finetune": FinetuneOverrides,
+    "rm": RMOverrides,
+}
 ALLOWED = {
     "ppo": PPO_FIELDS | PPO_BUDGET_KEYS,
     "finetune_ppo": PPO_FIELDS | PPO_BUDGET_KEYS,

@@ -110,7 +110,8 @@ def learning_curves(session: Session, iteration_id: int) -> tuple[list[str], lis
     own_ids = {p.id for p in own}
     rows: dict[int, list[TrainingMetric]] = defaultdict(list)
     for row in policies_repo.metrics_of(session, [p.id for p in policies]):
-        rows[row.policy_id].append(row)
+        if row.policy_id is not None:  # every row of these policies has one
+            rows[row.policy_id].append(row)
     last_step = {pid: metrics[-1].step for pid, metrics in rows.items() if metrics}
     keys = [key for key, _ in plots.CURVE_ROWS]
     curves = []

@@ -7,6 +7,7 @@ this side writes the row that asks for an iteration and reads the rows that tell
 from __future__ import annotations
 
 from datetime import timedelta
+from typing import Literal, cast
 
 from sqlalchemy.orm import Session
 
@@ -27,6 +28,7 @@ from server.schemas.iterations import (
     IterationDetail,
     IterationPublic,
     JobPublic,
+    Phase,
     PhaseProgress,
 )
 from server.schemas.training_configs import setting_bound_problem
@@ -135,6 +137,7 @@ def progress(session: Session, iteration: Iteration, jobs: list[Job]) -> list[Ph
     out = []
     for index, phase in enumerate(PHASES[:-1]):
         current = labels_in if phase == "labeling" else succeeded.get(PHASE_JOB_KIND[phase], 0)
+        state: Literal["pending", "active", "done"]
         if iteration.status == "done" or index < current_index:
             state = "done"
         elif index == current_index:
@@ -142,7 +145,12 @@ def progress(session: Session, iteration: Iteration, jobs: list[Job]) -> list[Ph
         else:
             state = "pending"
         out.append(
-            PhaseProgress(phase=phase, current=min(current, totals[phase]), total=totals[phase], state=state)
+            PhaseProgress(
+                phase=cast(Phase, phase),
+                current=min(current, totals[phase]),
+                total=totals[phase],
+                state=state,
+            )
         )
     return out
 
@@ -154,7 +162,7 @@ def to_public(session: Session, iteration: Iteration, jobs: list[Job] | None = N
         index=iteration.index,
         parent_id=iteration.parent_id,
         status=iteration.status,
-        phase=iteration.phase,
+        phase=cast(Phase | None, iteration.phase),  # the orchestrator writes only PHASES
         error=iteration.error,
         config=iteration.config,
         progress=progress(session, iteration, jobs),

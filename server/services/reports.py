@@ -133,7 +133,7 @@ def _reward_model(row: RewardModel | None) -> ReportRewardModel | None:
 
 
 def _count(in_: int, wanted: int) -> LabelCount:
-    return LabelCount(in_=in_, wanted=wanted)
+    return LabelCount.model_validate({"in": in_, "wanted": wanted})
 
 
 def preference_table(

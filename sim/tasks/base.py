@@ -170,7 +170,7 @@ class Task:
         for k, obj in enumerate(self.config.objects):
             add_object(scene, f"object{k}", obj.kind, obj.pos)
             marker = tuple(np.add(obj.goal_pos, obj.marker_offset))
-            add_goal(scene, f"goal{k}", obj.kind, marker)  # type: ignore[arg-type]
+            add_goal(scene, f"goal{k}", obj.kind, marker)
         return scene
 
     def build_model(self) -> mujoco.MjModel:

@@ -12,6 +12,7 @@ import hashlib
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
+from typing import Any
 
 from fastapi import APIRouter, Request, status
 from fastapi.responses import Response
@@ -26,12 +27,13 @@ from server.services.reports import iteration_report
 router = APIRouter(prefix="/api/v1/reports", tags=["reports"], responses=error_responses(401, 403))
 
 CACHE_CONTROL = "private, no-cache"
-PNG_RESPONSES: dict[int | str, dict[str, object]] = {
+PNG_RESPONSES: dict[int | str, dict[str, Any]] = {
     200: {"content": {"image/png": {}}, "description": "A PNG image."},
     304: {"description": "Not modified: the data behind the image is unchanged (If-None-Match)."},
-} | error_responses(
-    404, 422, descriptions={404: "Unknown iteration, or nothing to plot yet (the detail says which)."}
-)
+    **error_responses(
+        404, 422, descriptions={404: "Unknown iteration, or nothing to plot yet (the detail says which)."}
+    ),
+}
 
 
 def _quoted(tag: str) -> str:

@@ -67,4 +67,4 @@ def default_env_factory(task: str, num_envs: int, seed: int) -> VecEnv:
     """`sim.make`, imported at call time so this package imports before `sim` has tasks."""
     import sim
 
-    return sim.make(task, num_envs=num_envs, seed=seed)  # type: ignore[attr-defined, no-any-return]
+    return sim.make(task, num_envs=num_envs, seed=seed)
