@@ -1,7 +1,7 @@
 """Bi-DexHands reward and success formulas, one function each, batched over environments.
 
-Notation (TASKS.md §1.3): ``d = ‖target_pos − object_pos‖`` in metres, ``rot`` the rotation error
-of `sim.rotations.rotation_distance` in radians. Every argument is an array ``[N]`` (or broadcastable)
+Notation (as in Bi-DexHands' ``compute_hand_reward`` of each task): ``d = ‖target_pos − object_pos‖``
+in metres, ``rot`` the rotation error of `sim.rotations.rotation_distance` in radians. Every argument is an array ``[N]`` (or broadcastable)
 and every result is ``[N]``.
 """
 

@@ -1,4 +1,4 @@
-"""The analysis of an evaluated iteration (SPEC 2.7, 4.5): what the report needs from torch and sklearn.
+"""The analysis of an evaluated iteration (docs/results.md; docs/iterations.md): what the report needs from torch and sklearn.
 
 :func:`evaluate_iteration` writes ``iteration.results["evaluation"]``:
 

@@ -1,4 +1,4 @@
-"""The iteration state machine (SPEC 2): rows in, jobs out, no memory between calls.
+"""The iteration state machine (docs/iterations.md): rows in, jobs out, no memory between calls.
 
 ``advance_iteration`` reads an iteration's rows, settles the jobs of its current phase (a failed
 job is sent again until ``max_attempts``, then the iteration fails with the job's reason), creates

@@ -1,4 +1,4 @@
-"""Policy rows <-> the PPO trainer and trajectory collection (Alg. 1, SPEC 2.1-2.3).
+"""Policy rows <-> the PPO trainer and trajectory collection (Alg. 1; docs/ppo.md).
 
 Both functions are safe to run twice: training resumes from the policy's last checkpoint, metric
 rows of re-run iterations are replaced, checkpoint rows are upserted by step, and a checkpoint's

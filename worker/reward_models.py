@@ -1,4 +1,4 @@
-"""Reward-model rows <-> labels in the database and the RM trainer (SPEC 2.5).
+"""Reward-model rows <-> labels in the database and the RM trainer (docs/reward_model.md).
 
 Each run trains on all decisive labels so far (train batches; gold pairs measure labelers and are
 left out, repeats are kept: they are real answers), warm-started from the parent RM. Each label

@@ -1,4 +1,4 @@
-"""Synthetic teachers (SPEC 3): labeler accounts driven by a program through the public HTTP API.
+"""Synthetic teachers (docs/teachers.md): labeler accounts driven by a program through the public HTTP API.
 
 A teacher scores each trajectory of a leased pair with a hidden criterion computed from the
 arrays it downloads (`criteria`), answers with the B-Pref noise models (`noise.Teacher`) and posts

@@ -1,4 +1,4 @@
-"""Hidden "human-likeness" criteria of synthetic teachers (SPEC 3).
+"""Hidden "human-likeness" criteria of synthetic teachers (docs/teachers.md).
 
 A criterion maps the arrays of one trajectory (what ``GET /api/v1/trajectories/{id}/arrays``
 returns: ``joint_pos`` ``[H, n_hands, 24]`` scaled to [-1, 1] by the joint limits, ``actions``
@@ -8,7 +8,7 @@ human-like, averaged over the hands. A teacher turns ``r`` into one score per tr
 
 The built-in criteria are *local in time*: ``r_t`` depends only on steps ``t-3 .. t`` (``jerk``)
 or on step ``t`` alone (the others), so every ``r_t`` is a function of the reward model's 8-step
-window ending at ``t`` (SPEC 2.5) and an RM trained on an oracle's labels can learn it exactly.
+window ending at ``t`` (docs/reward_model.md) and an RM trained on an oracle's labels can learn it exactly.
 Units are per control step (60 Hz), not per second.
 
 Pluggable: `register_criterion` adds a function under a name; `resolve_criterion` also accepts

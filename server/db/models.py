@@ -1,4 +1,4 @@
-"""Tables of the data model (SPEC 4.3). Imported by the server and the workers alike.
+"""Tables of the data model (docs/design.md). Imported by the server and the workers alike.
 
 Every change here needs an Alembic revision in ``migrations/versions``; tests build their database by
 running the migrations, and a test compares the migrated schema with these models.

@@ -1,4 +1,4 @@
-"""Request and response models of the iteration API (SPEC 2, 4.5).
+"""Request and response models of the iteration API (docs/iterations.md).
 
 The API process never imports the worker, so the names of the worker's config fields are listed
 here; ``tests/server/test_iterations.py`` checks them against the worker's dataclasses.

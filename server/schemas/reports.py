@@ -137,7 +137,7 @@ class TaskPreference(PreferenceShares):
 
 
 class PreferenceTable(BaseModel):
-    """SPEC 2.7 preference table over the eval batch (repeat and gold pairs excluded)."""
+    """The preference table (docs/results.md) over the eval batch (repeat and gold pairs excluded)."""
 
     tasks: list[TaskPreference]
     seen: PreferenceShares
@@ -164,7 +164,7 @@ class TaskSuccess(BaseModel):
 
 
 class PolicyConsistency(BaseModel):
-    """c_HF of one policy beside its RM score (SPEC 2.7 consistency figure)."""
+    """c_HF of one policy beside its RM score (docs/results.md consistency figure)."""
 
     policy_id: int
     task: str

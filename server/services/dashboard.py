@@ -1,5 +1,5 @@
 """What the admin dashboard shows besides the iteration report: learning-curve data, labeler
-throughput and the per-iteration summary columns of the ``/admin`` list (SPEC 4.5).
+throughput and the per-iteration summary columns of the ``/admin`` list (docs/iterations.md).
 
 The report itself (preference, success, consistency, diversity) is ``server.services.reports``;
 nothing here recomputes it.

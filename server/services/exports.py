@@ -1,4 +1,4 @@
-"""The preference dataset as one streamed zip (SPEC 4.6).
+"""The preference dataset as one streamed zip (README.md, REST contract).
 
 The zip is produced while it is sent: rows are read from the database in chunks, written as
 Parquet row groups into the zip entry, and the compressed bytes are handed to the response as
@@ -457,7 +457,7 @@ DexPrefs {metadata["code_version"]} on {metadata["created_at"]}{
 `choice` is relative to the side shown: `left` means `left_trajectory_id` was preferred. Use
 `preferred_trajectory_id` to avoid that step; it is null for `not_sure`.
 
-Labels of synthetic teachers (programs labelling through the same API, SPEC 3) are told apart by
+Labels of synthetic teachers (programs labelling through the same API, docs/teachers.md) are told apart by
 their labeler: join `labels.parquet` to `labelers.parquet` on `labeler_id`; a teacher's `profile`
 is `{{"teacher": {{"criterion", "noise", "beta", "eps", "threshold", "threshold_scale", "gamma",
 "skip_threshold", "seed", ...}}}}` (see `docs/teachers.md`).

@@ -240,7 +240,7 @@ def advance(session: Session, settings: Settings, iteration_id: int) -> Iteratio
 def evaluation_pairs(
     session: Session, iteration: Iteration, pairs_per_task: int | None = None
 ) -> list[tuple[str, int, int]]:
-    """Eval pairs ``(task, fine-tuned trajectory, original trajectory)`` of an iteration (SPEC 2.7).
+    """Eval pairs ``(task, fine-tuned trajectory, original trajectory)`` of an iteration (docs/results.md).
 
     Each rm_finetuned policy is paired with the ``original`` policy at the root of its parent
     chain: its k-th collected trajectory (of its selected checkpoint) against the k-th of the

@@ -1,4 +1,4 @@
-"""The labeling rules (SPEC 4.4): who gets which pair next, and what a submitted label does."""
+"""The labeling rules (docs/iterations.md): who gets which pair next, and what a submitted label does."""
 
 from __future__ import annotations
 

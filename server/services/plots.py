@@ -1,4 +1,4 @@
-"""Dashboard plots: data in, PNG bytes out (SPEC 4.5).
+"""Dashboard plots: data in, PNG bytes out (docs/iterations.md).
 
 Pure functions over plain data, no database. matplotlib is imported inside the functions, so the
 API starts without it, and figures are built with ``matplotlib.figure.Figure`` on the Agg canvas,

@@ -1,4 +1,4 @@
-"""The iteration report (SPEC 2.7, 4.5): preference table, success rates, c_HF beside the RM's
+"""The iteration report (docs/results.md; docs/iterations.md): preference table, success rates, c_HF beside the RM's
 score, diversity and labeler agreement, from the rows and ``iteration.results["evaluation"]``.
 
 The API process computes only counts here; what needs torch or sklearn (RM scores, diversity,
@@ -46,7 +46,7 @@ KIND_ORDER = {kind.value: i for i, kind in enumerate(PolicyKind)}
 
 def human_preference_score(outcomes: Iterable[int]) -> tuple[float | None, int]:
     """c_HF of a policy (or a policy set) i from its labelled comparisons k against trajectories
-    tau_j,k of other policies (SPEC 2.7, seed "Human-like Robot Policies"):
+    tau_j,k of other policies (docs/results.md; the paper's "Human-like Robot Policies"):
 
         c_HF = 1/M * sum_k [1(tau_i,k > tau_j,k) - 1(tau_j,k > tau_i,k)]
 

@@ -5,7 +5,7 @@ the style of MuJoCo Playground: `Task._get_reward`, `Task._get_success` and `Tas
 Everything works on batch arrays (``[N, ...]``, one row per environment) built from ``qpos``,
 ``qvel`` and ``sensordata`` only, so a GPU backend (MJX / MuJoCo Warp) can sit behind the same code.
 
-Observation blocks follow Bi-DexHands' ``compute_full_state`` (TASKS.md §1.2), per hand:
+Observation blocks follow Bi-DexHands' ``compute_full_state`` (docs/sim.md, "Observations"), per hand:
 24 joint positions scaled to [-1, 1], 0.2·joint velocities, 10·joint actuator forces, 5 fingertips ×
 (pos 3, quat xyzw 4, linvel 3, angvel 3), 10·fingertip force/torque (5 × 6), then for a free base the
 hand root position and Euler angles, then the hand's last actions (26, or 20 for a fixed base).

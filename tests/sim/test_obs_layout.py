@@ -1,4 +1,4 @@
-"""Observation indices follow Bi-DexHands' compute_full_state (TASKS.md §1.2)."""
+"""Observation indices follow Bi-DexHands' compute_full_state (docs/sim.md, "Observations")."""
 
 from __future__ import annotations
 

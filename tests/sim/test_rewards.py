@@ -1,4 +1,4 @@
-"""Reward and success formulas against hand-computed cases from TASKS.md §1.3."""
+"""Reward and success formulas against hand-computed cases of Bi-DexHands' compute_hand_reward formulas (sim/rewards.py)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Reward wrappers for fine-tuning a task policy (SPEC 2.6), called by the PPO trainer per step.
+"""Reward wrappers for fine-tuning a task policy (docs/reward_model.md), called by the PPO trainer per step.
 
 One interface: ``wrapper(RewardInputs) -> r [N]`` and ``wrapper.stats()``; pick the variant
 with :class:`FinetuneRewardConfig.variant` and build it with :func:`make_reward_wrapper`.

@@ -1,4 +1,4 @@
-"""Checkpoint evaluation and trajectory collection (SPEC 2.3).
+"""Checkpoint evaluation and trajectory collection (docs/ppo.md).
 
 Both run N parallel envs and record the FIRST episode of each env, so every episode counts once and
 short episodes are not over-represented. A trajectory ends at the env's reset (success, failure or

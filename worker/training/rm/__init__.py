@@ -1,4 +1,4 @@
-"""The task-agnostic reward model r_HF (SPEC 2.5): windows, model, loss, trainer, ensemble, export."""
+"""The task-agnostic reward model r_HF (docs/reward_model.md): windows, model, loss, trainer, ensemble, export."""
 
 from worker.training.rm.ensemble import (
     EnsembleResult,

@@ -93,7 +93,7 @@ def save_reward_model(
     )
     with warnings.catch_warnings():
         # TorchScript is deprecated in torch 2.13, but it is the format that loads anywhere
-        # with a bare ``torch.jit.load`` (SPEC 4.6); revisit when torch drops it.
+        # with a bare ``torch.jit.load`` (README.md, REST contract); revisit when torch drops it.
         warnings.simplefilter("ignore", DeprecationWarning)
         torch.jit.script(cpu).save(str(art.torchscript))
     state = {k: v.contiguous() for k, v in cpu.state_dict().items()}

@@ -1,4 +1,4 @@
-"""The task-agnostic reward model r_HF and the per-step reward for RL (SPEC 2.5).
+"""The task-agnostic reward model r_HF and the per-step reward for RL (docs/reward_model.md).
 
 r_HF: one hand's window of M steps of [24 joint positions, 20 finger actions] (352 numbers for
 M = 8, time-major, see :mod:`worker.training.rm.windows`) -> a score in [-1, 1]. MLP

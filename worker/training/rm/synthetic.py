@@ -2,7 +2,7 @@
 (`jerk_labels`), or a linear reward on windows answered by labelers with known flip rates
 (`flipped_linear_labels`).
 
-Not a synthetic teacher (those label stored trajectories through the API, SPEC 3); this is
+Not a synthetic teacher (those label stored trajectories through the API, docs/teachers.md); this is
 the smallest stand-in that lets the RM be checked without simulation.
 """
 

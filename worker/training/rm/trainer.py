@@ -1,4 +1,4 @@
-"""Reward-model training (SPEC 2.5, seed "Models and RM Training").
+"""Reward-model training (docs/reward_model.md; the paper's "Models and RM Training").
 
 Adam lr 1e-3, batch 4096 window pairs drawn uniformly with replacement, StepLR(1000, 0.5),
 ``max_steps`` optimizer steps (the paper's "50000 epochs" are steps), Bradley-Terry loss.

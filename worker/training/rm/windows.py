@@ -1,4 +1,4 @@
-"""Trajectories and labelled pairs -> aligned window pairs for the reward model (SPEC 2.5).
+"""Trajectories and labelled pairs -> aligned window pairs for the reward model (docs/reward_model.md).
 
 A window is M consecutive control steps of one hand, each step the frame
 ``[24 joint positions, 20 finger actions]`` (44 numbers), flattened time-major:
@@ -175,7 +175,7 @@ def sliding_windows(frames: np.ndarray, window: int = WINDOW) -> np.ndarray:
 def padded_step_windows(frames: np.ndarray, window: int = WINDOW) -> np.ndarray:
     """[H, n_hands, 44] -> [H, n_hands, M * 44], window t = the M steps ending at t.
 
-    For t < M - 1 the steps before 0 are filled with the first frame (SPEC 2.5), so step t
+    For t < M - 1 the steps before 0 are filled with the first frame (docs/reward_model.md), so step t
     sees frames ``max(0, t - M + 1 + m)`` for m = 0 .. M - 1.
     """
     pad = np.repeat(frames[:1], window - 1, axis=0)
