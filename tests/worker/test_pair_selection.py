@@ -24,6 +24,8 @@ from server.db.models import (
     RewardModel,
     Trajectory,
 )
+from tests.worker.test_orchestrator import CONFIG as ORCHESTRATOR_CONFIG
+from tests.worker.test_orchestrator import Outbox
 from worker.orchestrator import advance_iteration
 from worker.pair_selection import select_train_pairs
 from worker.training.rm.ensemble import RewardEnsemble, disagreement
@@ -31,23 +33,15 @@ from worker.training.rm.export import load_reward_model, save_reward_model
 from worker.training.rm.model import RewardModel as RMNet
 from worker.training.rm.synthetic import smooth_trajectory
 
-CONFIG = {
+CONFIG = ORCHESTRATOR_CONFIG | {
     "tasks": ["HandOver"],
     "seeds_per_task": 3,
-    "ppo": {"total_iterations": 4},
-    "finetune_ppo": {"total_iterations": 2},
     "rollouts_per_checkpoint": 4,
     "pairs_per_batch": 12,
     "labels_per_pair": 2,
-    "rm": {"max_steps": 10},
     "pair_selection": "disagreement",
     "uniform_share": 0.25,
 }
-
-
-class Outbox(list):
-    def __call__(self, name, *args):
-        self.append((name, args))
 
 
 def _npz(trajectory) -> bytes:
