@@ -287,7 +287,7 @@ def test_the_competent_originals_config_is_a_valid_iteration():
         >= body.ppo["env_steps"]
         > (ppo.total_iterations - 1) * ppo.batch_size
     )
-    assert ppo.keep_success_threshold == 0.8 and ppo.anneal_lr
+    assert ppo.keep_success_threshold == 0.8 and ppo.anneal_lr and ppo.final_noise_std == 0.1
 
 
 def test_rm_labeler_model_is_accepted_and_an_unknown_one_refused(client, admin):
