@@ -136,15 +136,6 @@ def eval_batch_of(session: Session, iteration_id: int) -> Batch | None:
     return batches[0] if batches else None
 
 
-def evaluate_job_of(session: Session, iteration_id: int, kind: str) -> Job | None:
-    return session.scalars(
-        select(Job)
-        .where(Job.iteration_id == iteration_id, Job.kind == kind, Job.target_id == iteration_id)
-        .order_by(Job.id.desc())
-        .limit(1)
-    ).first()
-
-
 def root_original(session: Session, policy: Policy) -> Policy:
     """The ``original`` policy at the root of ``policy``'s parent chain (itself when original or
     when the chain ends without one)."""

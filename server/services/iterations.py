@@ -331,7 +331,7 @@ def evaluate(
             created_by_id,
             iteration.id,
         )
-    job = repo.evaluate_job_of(session, iteration.id, EVALUATE_TASK)
+    job = jobs_repo.latest_of_iteration(session, iteration.id, EVALUATE_TASK, iteration.id)
     stale_before = utcnow() - timedelta(seconds=settings.stale_job_seconds)
     if job is None:
         job = Job(

@@ -20,6 +20,7 @@ from sqlalchemy.orm import Session
 
 from server.db.models import BatchPurpose, Checkpoint, Iteration, Policy, PolicyKind, RewardModel
 from server.repositories import iterations as repo
+from server.repositories import jobs as jobs_repo
 from server.schemas.reports import (
     DiversityRow,
     IterationReport,
@@ -207,7 +208,7 @@ def iteration_report(session: Session, iteration_id: int) -> IterationReport:
     eval_count = None
     if eval_batch is not None:
         eval_count = _count(*repo.label_counts(session, eval_batch.id))
-        job = repo.evaluate_job_of(session, iteration.id, EVALUATE_TASK)
+        job = jobs_repo.latest_of_iteration(session, iteration.id, EVALUATE_TASK, iteration.id)
         evaluation = ReportEvaluation(
             batch_id=eval_batch.id,
             size=eval_batch.size,
