@@ -50,7 +50,8 @@ class VecEnv:
     """``num_envs`` environments of one task with auto-reset.
 
     ``step(actions [N, act_dim])`` returns ``obs [N, obs_dim] float32``, ``reward [N] float32``,
-    ``done [N] bool`` and ``info`` with ``success``, ``truncated``, ``joint_pos [N, n_hands, 24]``,
+    ``done [N] bool`` and ``info`` with ``success`` (latched over the episode), ``step_success``
+    (this step's success test alone), ``truncated``, ``joint_pos [N, n_hands, 24]``,
     ``hand_actions [N, n_hands, 20]``, ``qpos [N, nq]``, ``qvel [N, nv]``, ``hand_torques`` and
     ``hand_qvel [N, n_hands * 24]`` (actuator force and velocity at each hand joint, for the
     reward-engineering baseline), ``unstable`` and ``final_obs``, all describing the state reached
@@ -144,6 +145,7 @@ class VecEnv:
         obs = task.observe(st)
         info: dict[str, NDArray[Any]] = {
             "success": st.success.copy(),
+            "step_success": res.success.copy(),
             "truncated": timeout & ~terminated,
             "joint_pos": task.obs_joint_pos(obs),
             "hand_actions": task.hand_actions(a).astype(np.float32),

@@ -60,6 +60,8 @@ def _run(task: str, seed: int) -> dict[str, np.ndarray]:
             assert np.all(np.isfinite(reward))
             assert np.all(np.isfinite(info["qpos"])) and np.all(np.isfinite(info["qvel"]))
             assert not np.any(info["truncated"] & ~done)
+            assert info["step_success"].dtype == np.bool_
+            assert not np.any(info["step_success"] & ~info["success"])  # the latch holds every step's success
             out["obs"].append(obs)
             out["reward"].append(reward)
             out["done"].append(done)

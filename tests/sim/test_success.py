@@ -51,7 +51,7 @@ def test_object_at_goal_is_success_with_maximal_reward(task: str) -> None:
     _, reward, done, info = env.step(np.zeros((1, env.act_dim)))
     d, rot = _errors(env, info["qpos"][0])
     assert np.all(d < 0.01), "one 1/60 s step of free fall moves the object ~1.4 mm"
-    assert info["success"][0] and not done[0]
+    assert info["success"][0] and info["step_success"][0] and not done[0]
     assert reward[0] == pytest.approx(_expected_reward(task, d, rot), rel=1e-5)
     best = 2.0 if task == "TwoCatchUnderarm" else 1.0
     assert reward[0] > 0.9 * best
@@ -59,6 +59,7 @@ def test_object_at_goal_is_success_with_maximal_reward(task: str) -> None:
     env.set_state([0], env.task.sample_reset(np.random.default_rng(0)).qpos)
     _, reward2, done2, info2 = env.step(np.zeros((1, env.act_dim)))
     assert info2["success"][0] and reward2[0] < 0.5 * reward[0]
+    assert not info2["step_success"][0], "step_success is this step's test alone"
     env.close()
 
 

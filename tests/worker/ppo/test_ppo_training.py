@@ -285,3 +285,32 @@ def test_a_noise_std_schedule_sets_the_std_each_iteration_and_survives_resume(
     )
     with pytest.raises(ValueError, match="final_noise_std must be > 0"):
         PPOConfig(final_noise_std=0.0)
+
+
+def test_success_bonus_pays_each_step_inside_the_success_test_and_stays_out_of_task_rewards(
+    tmp_path: Path, toy_factory
+) -> None:  # type: ignore[no-untyped-def]
+    step_successes: list[float] = []
+
+    def spying_factory(task: str, num_envs: int, seed: int):  # type: ignore[no-untyped-def]
+        env = toy_factory(task, num_envs, seed)
+        step = env.step
+
+        def recorded_step(actions: np.ndarray):  # type: ignore[no-untyped-def]
+            out = step(actions)
+            step_successes.append(float(np.mean(out[3]["step_success"])))
+            return out
+
+        env.step = recorded_step
+        return env
+
+    cfg = tiny(total_iterations=12, success_bonus=2.5)
+    res = train_policy(cfg, tmp_path, env_factory=spying_factory)
+    per_iteration = np.asarray(step_successes).reshape(12, cfg.rollout_steps).mean(axis=1)
+    assert per_iteration.max() > 0.0  # the toy task is solved now and then within 12 iterations
+    for row, success in zip(res.metrics, per_iteration, strict=True):
+        assert row["shaped_reward"] == pytest.approx(row["task_reward"] + 2.5 * success, abs=1e-5)
+    plain = train_policy(tiny(total_iterations=1), tmp_path / "plain", env_factory=toy_factory)
+    assert plain.metrics[0]["shaped_reward"] == plain.metrics[0]["task_reward"]
+    with pytest.raises(ValueError, match="success_bonus"):
+        tiny(success_bonus=-1.0)

@@ -52,7 +52,8 @@ class ToyReachEnv:
         self.t += 1
         dist = np.linalg.norm((self.pos - self.goal).reshape(-1, 2, 2), axis=-1)
         reward = -dist.sum(-1)
-        self.success |= (dist < 0.15).all(-1)
+        step_success = (dist < 0.15).all(-1)
+        self.success |= step_success
         truncated = self.t >= self.episode_length
         done = truncated.copy()
         joint_pos = np.zeros((self.num_envs, 2, 24), dtype=np.float32)
@@ -61,6 +62,7 @@ class ToyReachEnv:
         hand_actions[:, :, :2] = a.reshape(-1, 2, 2)
         info = {
             "success": self.success.copy(),
+            "step_success": step_success,
             "truncated": truncated,
             "joint_pos": joint_pos,
             "hand_actions": hand_actions,

@@ -43,6 +43,12 @@ class PPOConfig:
     """Add gamma * V(final_obs) to the reward of time-out steps (needs `info["final_obs"]`).
     Off by default: Bi-DexHands treats time-outs as terminal."""
 
+    success_bonus: float = 0.0
+    """Added to the training reward at every step whose own success test holds
+    (`info["step_success"]`, unlatched), so that holding the object inside the success radius
+    pays where the task reward's distance term hardly changes. A shaping term of the optimiser:
+    task rewards, returns and the reward models' inputs exclude it."""
+
     # --- update ---
     num_epochs: int = 5
     """Optimisation epochs over each batch."""
@@ -125,6 +131,8 @@ class PPOConfig:
             raise ValueError("anneal_lr needs adaptive_lr=False (the adaptive schedule sets lr itself)")
         if self.init_noise_std <= 0 or (self.final_noise_std is not None and self.final_noise_std <= 0):
             raise ValueError("init_noise_std and final_noise_std must be > 0")
+        if self.success_bonus < 0:
+            raise ValueError("success_bonus must be >= 0")
         if (self.num_envs * self.rollout_steps) % self.num_minibatches:
             raise ValueError("num_envs * rollout_steps must be divisible by num_minibatches")
 

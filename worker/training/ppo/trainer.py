@@ -203,6 +203,8 @@ def train_policy(
                 if isinstance(reward_transform, ReportsStats):
                     for key, value in reward_transform.stats().items():
                         reward_terms.setdefault(key, []).append(value)
+            if cfg.success_bonus:
+                reward = reward + cfg.success_bonus * np.asarray(info["step_success"], dtype=np.float32)
 
             buf.obs[t] = obs
             buf.actions[t] = action
