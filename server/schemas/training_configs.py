@@ -49,6 +49,7 @@ class PPOOverrides(_Overrides):
     gamma: Annotated[float, Field(gt=0, le=1)] | None = None
     gae_lambda: Fraction | None = None
     bootstrap_truncated: StrictBool | None = None
+    success_bonus: Annotated[float, Field(ge=0, le=100)] | None = None
     num_epochs: Annotated[int, Field(ge=1, le=100)] | None = None
     num_minibatches: Annotated[int, Field(ge=1, le=4096)] | None = None
     clip_range: Annotated[float, Field(gt=0, le=1)] | None = None
