@@ -1,0 +1,291 @@
+"""The loop itself: ``Simulation`` runs N iterations with the teachers labelling through the API,
+measures each one and writes the report folder."""
+
+from __future__ import annotations
+
+import io
+import json
+import threading
+import time
+import zipfile
+from collections import defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+# The report's functions are called through the package, so that what is patched on
+# ``dexprefs.simulate`` (as the tests do) is what the run calls.
+from dexprefs import simulate
+from dexprefs.simulate.client import Api, ExportedBatch, merge, read_export
+from dexprefs.simulate.config import SimulationConfig, SimulationError
+from dexprefs.simulate.measures import (
+    criterion_by_policy,
+    criterion_by_set,
+    heldout_accuracy,
+    preference_of,
+    trajectory_rm_scores,
+)
+from dexprefs.teachers import TeacherSpec, TeachStats, create_teacher_account, run_teacher
+
+FINISHED = ("done", "failed", "cancelled")
+AFTER_RENDERING = ("labeling", "training_rm", "done")
+
+
+@dataclass
+class Simulation:
+    api: Api
+    base_url: str
+    config: SimulationConfig
+    teachers: list[TeacherSpec]
+    teacher_password: str
+    out_dir: Path
+    say: Callable[[str], None] = print
+    stats: dict[str, TeachStats] = field(default_factory=dict)
+    trained_pairs: set[frozenset[int]] = field(default_factory=set)
+
+    def _wait(self, iteration_id: int, until: Callable[[dict[str, Any]], bool], what: str) -> dict[str, Any]:
+        deadline = time.monotonic() + self.config.iteration_timeout_s
+        last = ""
+        while True:
+            detail = self.api.json("GET", f"/api/v1/iterations/{iteration_id}")
+            if detail["status"] in ("failed", "cancelled"):
+                raise SimulationError(f"iteration {iteration_id} {detail['status']}: {detail['error']}")
+            if until(detail):
+                return detail
+            active = next((p for p in detail["progress"] if p["state"] == "active"), None)
+            line = f"iteration {iteration_id}: {detail['phase']}" + (
+                f" {active['current']}/{active['total']}" if active else ""
+            )
+            labels = sum(s.posted for s in self.stats.values())
+            line += f" · {labels} labels"
+            if line != last:
+                self.say(line)
+                last = line
+            if time.monotonic() > deadline:
+                raise SimulationError(
+                    f"iteration {iteration_id} still {detail['phase']} after waiting for {what}"
+                )
+            time.sleep(1.0)
+
+    def _export(self, batch_id: int) -> ExportedBatch:
+        return read_export(
+            self.api.request("GET", "/api/v1/exports/preferences", params={"batch": batch_id}).content
+        )
+
+    def _reward_model_dir(self, reward_model_id: int) -> Path:
+        target = self.out_dir / "reward-models"
+        payload = self.api.request("GET", f"/api/v1/reward-models/{reward_model_id}/download").content
+        with zipfile.ZipFile(io.BytesIO(payload)) as archive:
+            archive.extractall(target)
+        return target / f"reward-model-{reward_model_id}"
+
+    @property
+    def progress_path(self) -> Path:
+        """``progress.json`` in the report folder: the iteration id of each k, written right after
+        its POST, so that a rerun after a kill waits on the same iteration instead of a new one."""
+        return self.out_dir / "progress.json"
+
+    def _started_iterations(self) -> dict[int, int]:
+        if not self.progress_path.is_file():
+            return {}
+        try:
+            data = json.loads(self.progress_path.read_text())
+            return {int(k): int(v) for k, v in data["iterations"].items()}
+        except (ValueError, KeyError, TypeError, AttributeError):
+            raise SimulationError(
+                f"{self.progress_path} is not a simulate progress file; remove it or use another --out"
+            ) from None
+
+    def _record_started(self, k: int, iteration_id: int) -> None:
+        started = self._started_iterations() | {k: iteration_id}
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self.progress_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"iterations": {str(key): v for key, v in sorted(started.items())}}))
+        tmp.replace(self.progress_path)
+
+    def _remember_trained(self, train: ExportedBatch) -> None:
+        """Count a train batch's pairs as seen by the RM: held-out accuracy leaves them out."""
+        self.trained_pairs |= {frozenset((p["trajectory_a_id"], p["trajectory_b_id"])) for p in train.pairs}
+
+    def _finished_record(self, k: int, iteration_id: int) -> dict[str, Any] | None:
+        """The summary of iteration k from an earlier run, when it finished for this iteration id."""
+        path = self.out_dir / f"iteration-{k}" / "summary.json"
+        if not path.is_file():
+            return None
+        record = json.loads(path.read_text())
+        return record if record.get("iteration_id") == iteration_id else None
+
+    def run_iteration(
+        self, k: int, parent_id: int | None, iteration_id: int | None = None
+    ) -> tuple[int, dict[str, Any]]:
+        """Run iteration k, or with ``iteration_id`` (started by an earlier, killed run) see it through."""
+        started = time.monotonic()
+        if iteration_id is None:
+            body = dict(self.config.iteration)
+            body |= {"parent_id": parent_id} if parent_id is not None else {"from_scratch": True}
+            iteration_id = int(self.api.json("POST", "/api/v1/iterations", json=body)["id"])
+            self._record_started(k, iteration_id)
+            self.say(f"iteration {k} of {self.config.iterations}: id {iteration_id}")
+        else:
+            self.say(f"iteration {k} of {self.config.iterations}: id {iteration_id}, resumed")
+        marks: dict[str, float] = {}
+        detail = self._wait(iteration_id, lambda d: d["phase"] in AFTER_RENDERING, "its trajectories")
+        marks["to_labeling_s"] = time.monotonic() - started
+        evaluation = None
+        if parent_id is not None:
+            evaluation = self.api.json(
+                "POST", f"/api/v1/iterations/{iteration_id}/evaluate", json=self.config.evaluate
+            )
+        detail = self._wait(iteration_id, lambda d: d["status"] == "done", "its reward model")
+        marks["to_done_s"] = time.monotonic() - started
+        while True:
+            report = self.api.json("GET", f"/api/v1/reports/{iteration_id}")
+            ev = report["labels"]["eval"]
+            if evaluation is None or (report["evaluation"]["analysed"] and ev and ev["in"] >= ev["wanted"]):
+                break
+            if report["evaluation"]["job_status"] in ("failed", "cancelled"):
+                raise SimulationError(
+                    f"the evaluation analysis of iteration {iteration_id} {report['evaluation']['job_status']}"
+                )
+            if time.monotonic() - started > self.config.iteration_timeout_s:
+                raise SimulationError(
+                    f"iteration {iteration_id}: evaluation not labelled and analysed in time"
+                )
+            time.sleep(1.0)
+        marks["to_evaluated_s"] = time.monotonic() - started
+
+        folder = self.out_dir / f"iteration-{k}"
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "report.json").write_text(json.dumps(report, indent=2))
+        curves = self.api.http.get(f"/api/v1/reports/{iteration_id}/plots/learning_curves.png")
+        if curves.status_code == 200:
+            (folder / "learning_curves.png").write_bytes(curves.content)
+
+        train = self._export(int(detail["batch_id"]))
+        batches = [train]
+        eval_batch = self._export(int(evaluation["batch_id"])) if evaluation else None
+        if eval_batch is not None:
+            batches.append(eval_batch)
+        everything = merge(batches)
+        self._remember_trained(train)
+        unlabelled = [
+            p["pair_id"]
+            for p in everything.pairs
+            if p["repeat_of_id"] is None and p["labels_count"] < p["labels_wanted"]
+        ]
+        rm_id = report["reward_model"]["id"]
+        rm_scores = trajectory_rm_scores(self._reward_model_dir(rm_id), everything.arrays)
+        per_teacher: dict[str, Any] = {}
+        for spec in self.teachers:
+            teacher = spec.teacher
+            noiseless = {tid: teacher.score(a) for tid, a in everything.arrays.items()}
+            args = (everything.trajectories, noiseless, rm_scores, self.trained_pairs)
+            accuracy, n_pairs = heldout_accuracy(*args)
+            within, n_within = heldout_accuracy(*args, same_policy=True)
+            across, n_across = heldout_accuracy(*args, same_policy=False)
+            per_teacher[spec.name] = {
+                "criterion": teacher.criterion,
+                "noise": "+".join(teacher.noise_models),
+                "rm_heldout_accuracy": accuracy,
+                "rm_heldout_pairs": n_pairs,
+                "rm_heldout_within_policy": {"accuracy": within, "pairs": n_within},
+                "rm_heldout_across_policies": {"accuracy": across, "pairs": n_across},
+                "criterion_by_set": criterion_by_set(everything, noiseless),
+                "criterion_by_policy": criterion_by_policy(everything, noiseless),
+                "preference": preference_of(eval_batch.labels, everything, spec.name) if eval_batch else None,
+                "labels_posted": self.stats[spec.name].posted if spec.name in self.stats else None,
+            }
+        record = {
+            "k": k,
+            "iteration_id": iteration_id,
+            "parent_id": parent_id,
+            "wall_clock": {key: round(v, 1) for key, v in marks.items()},
+            "jobs_busy_s": _busy_by_kind(detail["jobs"]),
+            "labels": report["labels"],
+            "pairs": len(everything.pairs),
+            "unlabelled_pairs": unlabelled,
+            "reward_model": report["reward_model"],
+            "preference": report["preference"],
+            "success": report["success"],
+            "teachers": per_teacher,
+        }
+        (folder / "summary.json").write_text(json.dumps(record, indent=2))
+        return iteration_id, record
+
+    def run(self) -> list[dict[str, Any]]:
+        admin_token = self.api.http.headers["Authorization"].removeprefix("Bearer ")
+        for spec in self.teachers:
+            create_teacher_account(self.base_url, admin_token, spec.name, self.teacher_password, spec.teacher)
+        stop = threading.Event()
+        threads = []
+        for spec in self.teachers:
+            self.stats[spec.name] = TeachStats(spec.name, spec.teacher)
+            thread = threading.Thread(
+                target=run_teacher,
+                args=(self.base_url, spec.name, self.teacher_password, spec.teacher),
+                kwargs={
+                    "stop": stop,
+                    "until_empty": False,
+                    "poll_seconds": 0.5,
+                    "stats": self.stats[spec.name],
+                },
+                daemon=True,
+                name=f"teacher-{spec.name}",
+            )
+            thread.start()
+            threads.append(thread)
+        records: list[dict[str, Any]] = []
+        parent_id = None
+        started = self._started_iterations()
+        try:
+            for k in range(1, self.config.iterations + 1):
+                earlier = started.get(k)
+                record = self._finished_record(k, earlier) if earlier is not None else None
+                if record is not None and earlier is not None:  # (earlier: for the type checker)
+                    # Finished before the kill: its train pairs still count as seen by the RM.
+                    detail = self.api.json("GET", f"/api/v1/iterations/{earlier}")
+                    self._remember_trained(self._export(int(detail["batch_id"])))
+                    parent_id = earlier
+                    self.say(f"iteration {k} of {self.config.iterations}: id {earlier}, finished earlier")
+                else:
+                    parent_id, record = self.run_iteration(k, parent_id, earlier)
+                records.append(record)
+                self.say(simulate.summary_line(record))
+        finally:
+            stop.set()
+            for thread in threads:
+                thread.join(30)
+        summary = {
+            "config": {
+                "iteration": self.config.iteration,
+                "teachers": self.config.teachers,
+                "evaluate": self.config.evaluate,
+            },
+            "iterations": records,
+            "teachers": {
+                name: {
+                    "labels": s.labels,
+                    "skipped": s.skipped,
+                    "conflicts": s.conflicts,
+                    "errors": s.errors,
+                    "last_error": s.last_error,
+                }
+                for name, s in self.stats.items()
+            },
+        }
+        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+        (self.out_dir / "summary.md").write_text(simulate.summary_markdown(summary))
+        simulate.write_plots(summary, self.out_dir)
+        return records
+
+
+def _busy_by_kind(jobs: list[dict[str, Any]]) -> dict[str, float]:
+    from datetime import datetime
+
+    busy: dict[str, float] = defaultdict(float)
+    for job in jobs:
+        if job["started_at"] and job["finished_at"]:
+            seconds = datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(job["started_at"])
+            busy[job["kind"]] += seconds.total_seconds()
+    return {k: round(v, 1) for k, v in busy.items()}
