@@ -91,7 +91,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
 
-    from sim.render import install_backend
+    from sim.gl import install_backend
 
     backend = install_backend(args.gl)  # mujoco.Renderer (the baseline) uses the same GL backend
 

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 import sim
-from sim import render as render_mod
+from sim import gl as gl_mod
 from sim.cameras import CameraPreset, RenderConfig, camera_for_task, fit_camera, moving_geoms, rest_pose
-from sim.render import RenderBackendError, Renderer, missing_packages, reference_scene, select_backend
+from sim.gl import RenderBackendError, missing_packages, select_backend
+from sim.render import Renderer, reference_scene
 from sim.video import VideoConfig, VideoWriter, encode_frames, probe_clip, render_clip, render_frames
 
 SMALL = RenderConfig(width=320, height=240)
@@ -72,7 +73,7 @@ def _project(
 def test_backend_is_headless_and_reported() -> None:
     be = select_backend()
     assert be in ("egl", "osmesa")
-    assert render_mod.active_backend() == be
+    assert gl_mod.active_backend() == be
     assert missing_packages("egl") == []  # this machine has libegl1 libegl-mesa0 libgl1-mesa-dri
     assert missing_packages("osmesa") == []  # and libosmesa6
 
@@ -143,7 +144,7 @@ def test_clip_h264_one_frame_per_step(tmp_path: Path, scene: mujoco.MjModel, tra
     assert info.path == str(out) and out.exists()
     assert (info.codec, info.container, info.num_frames, info.fps) == ("h264", "mp4", 40, 30)
     assert info.duration_s == pytest.approx(40 / 30)
-    assert info.backend == render_mod.active_backend()
+    assert info.backend == gl_mod.active_backend()
     back = probe_clip(out)
     assert back["codec"] == "h264" and back["pix_fmt"] == "yuv420p"
     assert (back["width"], back["height"], back["frames"]) == (320, 240, 40)
@@ -236,9 +237,9 @@ def test_render_frames_matches_render_qpos(scene: mujoco.MjModel, trajectory: tu
 
 
 def test_no_backend_error_names_packages(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(render_mod, "_active", None)
-    monkeypatch.setattr(render_mod, "_probe_cache", {"egl": "EGLError: no display", "osmesa": "no lib"})
-    monkeypatch.setattr(render_mod, "_has_lib", lambda so: so not in ("libEGL_mesa.so.0", "libOSMesa.so.8"))
+    monkeypatch.setattr(gl_mod, "_active", None)
+    monkeypatch.setattr(gl_mod, "_probe_cache", {"egl": "EGLError: no display", "osmesa": "no lib"})
+    monkeypatch.setattr(gl_mod, "_has_lib", lambda so: so not in ("libEGL_mesa.so.0", "libOSMesa.so.8"))
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
     with pytest.raises(RenderBackendError) as err:

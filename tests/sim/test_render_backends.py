@@ -28,7 +28,8 @@ import hashlib, json, os, sys
 import numpy as np
 import sim
 from sim.cameras import RenderConfig, camera_for_task, rest_pose
-from sim.render import Renderer, active_backend, reference_scene, select_backend
+from sim.gl import active_backend, select_backend
+from sim.render import Renderer, reference_scene
 
 backend = select_backend()
 scenes = [("reference", reference_scene())]
@@ -137,7 +138,7 @@ def test_explicit_backend_does_not_fall_back() -> None:
     env.update(MUJOCO_GL="egl", __EGL_VENDOR_LIBRARY_FILENAMES="/nonexistent/egl_vendor.json")
     env["PYTHONPATH"] = str(ROOT)
     code = (
-        "from sim.render import select_backend\n"
+        "from sim.gl import select_backend\n"
         "try:\n    select_backend()\nexcept Exception as e:\n    print('ERR', e)\n"
     )
     res = subprocess.run(
@@ -154,7 +155,8 @@ def test_install_backend_after_mujoco_was_imported() -> None:
     install_backend() re-points it at the headless backend."""
     code = (
         "import mujoco, numpy as np\n"
-        "from sim.render import install_backend, reference_scene\n"
+        "from sim.gl import install_backend\n"
+        "from sim.render import reference_scene\n"
         "be = install_backend()\n"
         "m = reference_scene()\n"
         "d = mujoco.MjData(m); mujoco.mj_forward(m, d)\n"
