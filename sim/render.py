@@ -22,7 +22,7 @@ import numpy as np
 from sim.cameras import CameraPreset, FittedCamera, RenderConfig, fit_camera
 from sim.gl import GLBackend, context_class, select_backend
 
-__all__ = ["Renderer", "reference_scene"]
+__all__ = ["Renderer", "reference_scene", "render_frames"]
 
 
 def reference_scene() -> mujoco.MjModel:
@@ -315,6 +315,24 @@ class Renderer:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):
             self.close()
+
+
+def render_frames(
+    model: mujoco.MjModel,
+    qpos: np.ndarray,
+    *,
+    camera: CameraLike = None,
+    config: RenderConfig | None = None,
+    mocap_pos: np.ndarray | None = None,
+    mocap_quat: np.ndarray | None = None,
+) -> np.ndarray:
+    """Frames ``[H, height, width, 3]`` uint8 (top row first) of ``qpos [H, nq]``, no encoding."""
+    with Renderer(model, config, camera) as r:
+        out = r.render_sequence(
+            np.asarray(qpos, dtype=np.float64), mocap_pos=mocap_pos, mocap_quat=mocap_quat
+        )
+    assert out is not None
+    return out
 
 
 def _copy_model(model: mujoco.MjModel) -> mujoco.MjModel:

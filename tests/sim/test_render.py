@@ -13,9 +13,10 @@ import pytest
 import sim
 from sim import gl as gl_mod
 from sim.cameras import CameraPreset, RenderConfig, camera_for_task, fit_camera, moving_geoms, rest_pose
+from sim.encoding import VideoConfig, VideoWriter, encode_frames, probe_clip
 from sim.gl import RenderBackendError, missing_packages, select_backend
-from sim.render import Renderer, reference_scene
-from sim.video import VideoConfig, VideoWriter, encode_frames, probe_clip, render_clip, render_frames
+from sim.render import Renderer, reference_scene, render_frames
+from sim.video import render_clip
 
 SMALL = RenderConfig(width=320, height=240)
 HAS_REGISTRY = hasattr(sim, "list_tasks") and hasattr(sim, "build_model")
@@ -332,9 +333,9 @@ def test_render_npz_of_a_scripted_rollout(tmp_path: Path) -> None:
 def test_encoder_failure_is_raised_and_leaves_no_file(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import sim.video as video_mod
+    import sim.encoding as encoding_mod
 
-    real = video_mod.av.VideoFrame.from_numpy_buffer
+    real = encoding_mod.av.VideoFrame.from_numpy_buffer
     calls = {"n": 0}
 
     def flaky(arr: np.ndarray, format: str) -> av.VideoFrame:  # noqa: A002 - PyAV's keyword
@@ -343,7 +344,7 @@ def test_encoder_failure_is_raised_and_leaves_no_file(
             raise OSError("disk on fire")
         return real(arr, format=format)
 
-    monkeypatch.setattr(video_mod.av.VideoFrame, "from_numpy_buffer", flaky, raising=True)
+    monkeypatch.setattr(encoding_mod.av.VideoFrame, "from_numpy_buffer", flaky, raising=True)
     frames = np.zeros((40, 48, 64, 3), np.uint8)  # more frames than the queue holds
     with pytest.raises(RuntimeError, match="disk on fire"):
         encode_frames(frames, tmp_path / "x.mp4", VideoConfig(queue_size=2))

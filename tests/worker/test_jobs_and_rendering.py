@@ -124,7 +124,7 @@ def test_collect_trajectories_queues_renders_unless_an_iteration_asks_it_not_to(
 @pytest.mark.slow
 def test_render_stored_trajectory_replays_qpos_once(db, settings):
     import sim
-    from sim.video import probe_clip
+    from sim.encoding import probe_clip
     from worker.rendering import render_stored_trajectory
 
     arrays = sim.rollout.scripted_rollout("HandOver", seed=1, max_steps=12)
