@@ -18,7 +18,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from sim.registry import make
-from sim.tasks.base import OBS_CLIP
+from sim.tasks.observations import OBS_CLIP
 
 
 def _spaces(obs_dim: int, act_dim: int) -> tuple[spaces.Box, spaces.Box]:

@@ -7,7 +7,8 @@ import numpy as np
 
 from sim.hands import HandPlacement
 from sim.rewards import SHADOW_HAND_FALL_DIST, shadow_hand_goal_reached, shadow_hand_reward
-from sim.tasks.base import BOOL, F64, BatchState, ObjectSlot, Segment, StepResult, Task, TaskConfig
+from sim.tasks.base import BOOL, F64, BatchState, ObjectSlot, StepResult, Task, TaskConfig
+from sim.tasks.observations import Segment
 
 
 class ShadowHand(Task):
