@@ -1,11 +1,11 @@
-"""PPO-free search: the cross-entropy method raises the return of a catch task (and finds catches)."""
+"""PPO-free search (`scripts/cem_search.py`): CEM raises the return of a catch task and finds catches."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from sim.search import CEMConfig, action_groups, cem_search, plan_actions
+from scripts.cem_search import CEMConfig, action_groups, cem_search, plan_actions
 
 
 def test_plan_actions_shapes_and_groups() -> None:

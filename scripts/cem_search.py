@@ -1,6 +1,8 @@
 """PPO-free policy search: the cross-entropy method over smooth open-loop action plans.
 
-Shows a task is solvable in principle without any learning. A plan drives, per hand, the free base
+    .venv/bin/python scripts/cem_search.py [TASK] [ITERATIONS] [POPULATION]
+
+Shows a task is solvable in principle without any learning (the search table of docs/sim.md). A plan drives, per hand, the free base
 (x, y, z, roll, pitch), the two wrist joints and one shared curl for the other 18 finger targets,
 each as ``knots`` values in [-1, 1] interpolated linearly over the episode. A population of plans
 runs as one batch of `sim.make` environments; the elites' mean and spread seed the next round.
@@ -8,12 +10,16 @@ runs as one batch of `sim.make` environments; the elites' mean and spread seed t
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.registry import make
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from sim.registry import make  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -115,9 +121,7 @@ def cem_search(task: str, config: CEMConfig | None = None) -> CEMResult:
 
 
 def main() -> None:
-    """``python -m sim.search TASK [ITERATIONS] [POPULATION]``: print one line per round."""
-    import sys
-
+    """``scripts/cem_search.py TASK [ITERATIONS] [POPULATION]``: print one line per round."""
     task = sys.argv[1] if len(sys.argv) > 1 else "CatchUnderarm"
     iterations = int(sys.argv[2]) if len(sys.argv) > 2 else 12
     population = int(sys.argv[3]) if len(sys.argv) > 3 else 64
