@@ -113,3 +113,76 @@ def _evaluate_job(db, built) -> int:
         return session.scalars(
             select(Job.id).where(Job.iteration_id == built.iteration_id, Job.kind == "iteration.evaluate")
         ).one()
+
+
+def test_the_jobs_status_and_error_follow_the_server_render(live_server, db, make_user, page):
+    """The jobs table, status and error are the template's markup only: a changed job, a new job
+    and a failed iteration show up at the next refresh exactly as the server draws them."""
+    from playwright.sync_api import expect
+
+    from server.db.models import Iteration, Job, JobStatus
+
+    admin = make_user("admin", password="password-123")
+    with db.session() as session:
+        config = {
+            "tasks": ["HandOver"],
+            "seeds_per_task": 2,
+            "rollouts_per_checkpoint": 1,
+            "pairs_per_batch": 1,
+        }
+        iteration = Iteration(index=1, status="running", phase="rendering", config=config)
+        session.add(iteration)
+        session.flush()
+        jobs = [
+            Job(kind="sim.render_trajectory", target_id=t, iteration_id=iteration.id, status=status)
+            for t, status in ((1, JobStatus.succeeded), (2, JobStatus.running))
+        ]
+        session.add_all(jobs)
+        session.commit()
+        iteration_id, running_id = iteration.id, jobs[1].id
+    errors: list[str] = []
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    url = f"{live_server.url}/admin/iterations/{iteration_id}"
+    page.goto(f"{live_server.url}/login?next=/admin/iterations/{iteration_id}")
+    page.fill("#username", admin.username)
+    page.fill("#password", "password-123")
+    page.click("button[type=submit]")
+    page.wait_for_url(url)
+    expect(page.locator("#jobs-count")).to_have_text("(2)")
+    expect(page.locator('[data-field="error"]')).to_be_hidden()
+    rendering = page.locator('#phases tr[data-phase="rendering"]')
+    expect(rendering.locator('[data-field="count"]')).to_have_text("1 / 2")
+
+    page.evaluate("() => { document.querySelector('#jobs').parentElement.kept = true; }")  # the .scroll box
+    reason = "MuJoCo said no. " * 25  # 400 characters: the template truncates it
+    with db.session() as session:
+        session.get(Job, running_id).status = JobStatus.succeeded
+        session.add(Job(kind="sim.render_trajectory", target_id=3, iteration_id=iteration_id, status="failed",
+                        error=reason, attempts=3))  # fmt: skip
+        it = session.get(Iteration, iteration_id)
+        it.status, it.error = "failed", "a render job failed"
+        session.commit()
+
+    expect(page.locator("#jobs-count")).to_have_text("(3)", timeout=10_000)
+    expect(page.locator('[data-field="status"]')).to_have_text("failed", timeout=10_000)
+    expect(page.locator('[data-field="error"]')).to_have_text("a render job failed")
+    expect(page.locator('[data-field="error"]')).to_be_visible()
+    expect(rendering.locator('[data-field="count"]')).to_have_text("2 / 3")  # one render job more
+    assert rendering.locator("progress").get_attribute("aria-label") == "rendering: 2 of 3"
+    expect(page.locator(f'#jobs tr[data-job="{running_id}"]')).to_have_class("job-succeeded")
+    # The page now holds what the server renders, not a second drawing of it.
+    served = page.evaluate(
+        """async () => {
+            const html = await (await fetch(location.pathname)).text();
+            const fresh = new DOMParser().parseFromString(html, "text/html");
+            return ["jobs", "jobs-count", "facts", "error"].map(
+                (name) => fresh.querySelector(`[data-live="${name}"]`).outerHTML
+                    === document.querySelector(`[data-live="${name}"]`).outerHTML);
+        }"""
+    )
+    assert served == [True, True, True, True]
+    assert page.evaluate("() => document.querySelector('#jobs').parentElement.kept === true")  # scroll stays
+    failed = page.locator("#jobs tr.job-failed .message .error")
+    assert failed.get_attribute("title") == reason
+    assert failed.inner_text().endswith("...") and len(failed.inner_text()) <= 303
+    assert errors == []

@@ -1,6 +1,7 @@
 // The iterations dashboard: refresh the progress bars from GET /api/v1/iterations (the page's
-// session cookie authenticates the call). A new iteration, or one whose status changed (a finished
-// RM brings its validation accuracy), reloads the page to get its row from the server.
+// session cookie authenticates the call) with progress.js. A new iteration, or one whose status
+// changed (a finished RM brings its validation accuracy), reloads the page to get its row from the
+// server: every row is drawn by admin.html only.
 (() => {
   "use strict";
   const REFRESH_MS = 3000;
@@ -14,17 +15,11 @@
     if (status.textContent !== iteration.status) return false;
     row.querySelector('[data-field="phase"]').textContent = iteration.phase || "–";
     row.querySelector('[data-field="error"]').textContent = iteration.error || "";
-    for (const p of iteration.progress) {
-      const cell = row.querySelector(`[data-phase="${p.phase}"]`);
-      if (!cell) continue;
-      const bar = cell.querySelector("progress");
-      bar.max = Math.max(p.total, 1);
-      bar.value = p.current;
-      cell.querySelector("span").textContent = `${p.current} / ${p.total}`;
+    window.dexprefsProgress.showPhases(row, iteration.progress, (_cell, p) => {
       if (p.phase === "labeling") {
         row.querySelector('[data-field="train-labels"]').textContent = `${p.current} / ${p.total}`;
       }
-    }
+    });
     return true;
   }
 

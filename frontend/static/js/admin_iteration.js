@@ -1,7 +1,8 @@
-// One iteration's dashboard. Every few seconds: the phase bars, status and jobs from
-// GET /api/v1/iterations/{id} (JSON), and the report sections ([data-live]) from a fresh server
-// render of this page, swapped in only where they changed. The page's session cookie
-// authenticates both. The first paint is the server's, so the page reads without JS too.
+// One iteration's dashboard. Every few seconds: the phase bars from GET /api/v1/iterations/{id}
+// (JSON, moved by progress.js), and every other section ([data-live]: status, error, labels, the
+// report, jobs) from a fresh server render of this page, swapped in only where it changed; a changed
+// status, progress or job fetches it at once. The page's session cookie authenticates both. Every
+// row and section is drawn by admin_iteration.html only, so the page reads without JS too.
 (() => {
   "use strict";
   const REFRESH_MS = 3000;
@@ -15,72 +16,13 @@
   window.dexprefsIteration = state;
 
   const $ = (selector, scope = document) => scope.querySelector(selector);
-  const words = (value) => (value || "–").replaceAll("_", " ");
 
-  function cell(tag, text, className) {
-    const el = document.createElement(tag);
-    el.textContent = text;
-    if (className) el.className = className;
-    return el;
-  }
-
-  function updateProgress(detail) {
+  function updatePhases(detail) {
     root.dataset.status = detail.status;
-    $('[data-field="status"]', root).textContent = detail.status;
-    $('[data-field="phase"]', root).textContent = words(detail.phase);
-    const error = $('[data-field="error"]', root);
-    error.textContent = detail.error || "";
-    error.hidden = !detail.error;
-    for (const p of detail.progress) {
-      const row = $(`#phases tr[data-phase="${p.phase}"]`);
-      if (!row) continue;
-      const bar = $("progress", row);
-      bar.max = Math.max(p.total, 1);
-      bar.value = p.current;
-      bar.setAttribute("aria-label", `${words(p.phase)}: ${p.current} of ${p.total}`);
-      $('[data-field="count"]', row).textContent = `${p.current} / ${p.total}`;
+    window.dexprefsProgress.showPhases($("#phases"), detail.progress, (row, p) => {
       $('[data-field="state"]', row).textContent = p.state;
       row.className = `state-${p.state}`;
-    }
-  }
-
-  function renderJobs(jobs) {
-    const body = $("#jobs tbody");
-    $("#jobs-count").textContent = `(${jobs.length})`;
-    const rows = jobs.map((job) => {
-      const row = document.createElement("tr");
-      row.dataset.job = job.id;
-      row.className = `job-${job.status}`;
-      const head = cell("th", String(job.id));
-      head.scope = "row";
-      const message = document.createElement("td");
-      message.className = "message";
-      if (job.error) {
-        const span = cell("span", job.error.length > 300 ? `${job.error.slice(0, 297)}...` : job.error, "error");
-        span.title = job.error;
-        message.append(span);
-      } else {
-        message.append(cell("span", job.message || "", "muted"));
-      }
-      row.append(
-        head,
-        cell("td", job.kind, "mono"),
-        cell("td", job.target_id === null ? "–" : String(job.target_id)),
-        cell("td", job.status),
-        cell("td", job.total ? `${job.current} / ${job.total}` : "–"),
-        cell("td", String(job.attempts)),
-        message,
-      );
-      return row;
     });
-    if (!rows.length) {
-      const empty = cell("td", "No jobs yet.", "muted");
-      empty.colSpan = 7;
-      const row = document.createElement("tr");
-      row.append(empty);
-      rows.push(row);
-    }
-    body.replaceChildren(...rows);
   }
 
   async function preload(sources) {
@@ -100,9 +42,9 @@
     const fresh = new DOMParser().parseFromString(await response.text(), "text/html");
     for (const section of fresh.querySelectorAll("[data-live]")) {
       const current = $(`[data-live="${section.dataset.live}"]`);
-      if (!current || current.innerHTML === section.innerHTML) continue;
+      if (!current || current.outerHTML === section.outerHTML) continue;
       await preload([...section.querySelectorAll("img")].map((img) => img.getAttribute("src")));
-      current.innerHTML = section.innerHTML;
+      current.replaceWith(section); // the whole element: its own attributes too (the error's hidden)
     }
     state.sectionRefreshes += 1;
   }
@@ -113,9 +55,18 @@
         const response = await fetch(`/api/v1/iterations/${id}`, { credentials: "same-origin" });
         if (response.ok) {
           const detail = await response.json();
-          updateProgress(detail);
-          renderJobs(detail.jobs);
-          const signature = JSON.stringify([detail.status, detail.phase, detail.progress, detail.updated_at]);
+          updatePhases(detail);
+          // A job's heartbeat alone changes nothing on the page; any other change of a job, the
+          // status or the progress fetches the sections now.
+          const jobs = detail.jobs.map(({ heartbeat_at: _heartbeat, ...shown }) => shown);
+          const signature = JSON.stringify([
+            detail.status,
+            detail.phase,
+            detail.error,
+            detail.progress,
+            detail.updated_at,
+            jobs,
+          ]);
           const changed = signature !== state.signature;
           state.signature = signature;
           if (changed || state.refreshes % SECTIONS_EVERY === 0) await refreshSections();
