@@ -30,8 +30,27 @@ def run_migrations_online() -> None:
         return
     engine = create_db_engine(_url())
     with engine.connect() as connection:
-        _run(connection)
+        if connection.dialect.name == "sqlite":
+            _run_without_foreign_keys(connection)
+        else:
+            _run(connection)
     engine.dispose()
+
+
+def _run_without_foreign_keys(connection) -> None:  # type: ignore[no-untyped-def]
+    # A batch migration rebuilds a SQLite table (copy, DROP, rename). With foreign keys on, the DROP
+    # of a table that other rows reference fails, and deferring the keys does not help (the
+    # dropped rows count as violations at commit). SQLite's own recipe for ALTER TABLE: keys off
+    # for the rebuild, PRAGMA foreign_key_check before commit (a migration that rebuilds a
+    # referenced table runs it). The pragma is a no-op inside a transaction, so it goes to the
+    # driver's connection before the first one begins; the engine turns keys on for new ones.
+    driver = connection.connection.driver_connection
+    driver.execute("PRAGMA foreign_keys=OFF")
+    try:
+        _run(connection)
+    finally:
+        connection.rollback()  # what closing the connection does to a transaction left open
+        driver.execute("PRAGMA foreign_keys=ON")
 
 
 def _run(connection) -> None:  # type: ignore[no-untyped-def]
