@@ -16,7 +16,6 @@ app = typer.Typer(
     help="Iterations of the loop: train, collect, render, label, train the RM.", no_args_is_help=True
 )
 console = Console(stderr=True)
-FINISHED = ("done", "failed", "cancelled")
 
 
 def _fail(message: str) -> typer.Exit:
@@ -89,6 +88,9 @@ def status(
     interval: Annotated[float, typer.Option(min=0.2, help="seconds between refreshes")] = 2.0,
 ) -> None:
     """Phase and per-phase progress bars of an iteration; failed jobs with their reasons."""
+    from server.db.models import IterationStatus
+
+    finished = (IterationStatus.done, IterationStatus.failed, IterationStatus.cancelled)
     shown = _read(iteration_id)
     columns = (
         TextColumn("{task.description:<18}"),
@@ -101,7 +103,7 @@ def status(
             p.phase: bars.add_task(p.phase, total=max(p.total, 1), completed=p.current, state=p.state)
             for p in shown.progress
         }
-        while watch and shown.status not in FINISHED:
+        while watch and shown.status not in finished:
             time.sleep(interval)
             shown = _read(iteration_id)
             for p in shown.progress:

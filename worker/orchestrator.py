@@ -35,11 +35,13 @@ from server.db.models import (
     BatchPurpose,
     Checkpoint,
     Iteration,
+    IterationStatus,
     Job,
     JobStatus,
     Policy,
     PolicyKind,
     RewardModel,
+    RewardModelStatus,
 )
 from server.db.session import Database, begin_write
 from server.repositories import batches as batches_repo
@@ -67,7 +69,7 @@ STALE_SECONDS = 60.0
 QUEUED_SECONDS = 600.0
 """A queued job whose message went out this long ago is sent again (the message may be lost)."""
 DEFAULT_MAX_ATTEMPTS = 3
-STOPPED = ("cancelled", "failed")
+STOPPED = (IterationStatus.cancelled, IterationStatus.failed)
 """Iteration statuses that want no more work: the reaper leaves their jobs alone."""
 RESENDABLE = (TRAIN_POLICY, COLLECT, RENDER, TRAIN_RM, SELECT_PAIRS, EVALUATE)
 """Job kinds whose task is ``task(target_id, job_id, ...)``: the reaper can send them again."""
@@ -185,7 +187,7 @@ def _create_policies(step: _Step) -> None:
                 )
         return
     reward_model = repo.reward_model_of(step.session, iteration.parent_id)
-    if reward_model is None or reward_model.status != "ready":
+    if reward_model is None or reward_model.status != RewardModelStatus.ready:
         raise IterationFailed(f"parent iteration {iteration.parent_id} has no ready reward model")
     parents = [p for p in repo.policies_of(step.session, iteration.parent_id) if p.task in config["tasks"]]
     missing = sorted(set(config["tasks"]) - {p.task for p in parents})
@@ -345,7 +347,7 @@ def scored_selection(session: Session, iteration: Iteration) -> RewardModel | No
     if iteration.config.get("pair_selection", "uniform") == "uniform" or iteration.parent_id is None:
         return None
     parent_rm = repo.reward_model_of(session, iteration.parent_id)
-    return parent_rm if parent_rm is not None and parent_rm.status == "ready" else None
+    return parent_rm if parent_rm is not None and parent_rm.status == RewardModelStatus.ready else None
 
 
 def _labeling(step: _Step) -> bool:
@@ -385,7 +387,7 @@ def _training_rm(step: _Step) -> bool:
         row = RewardModel(
             iteration_id=iteration.id,
             parent_id=parent.id if parent is not None else None,
-            status="created",
+            status=RewardModelStatus.created,
             config=dict(step.config.get("rm", {})),
             created_at=utcnow(),
         )
@@ -415,22 +417,22 @@ def advance_iteration(db: Database, iteration_id: int, send: Send) -> str | None
         iteration = repo.by_id(session, iteration_id, for_update=True)
         if iteration is None:
             raise ValueError(f"iteration {iteration_id} does not exist")
-        if iteration.status not in ("created", "running"):
+        if iteration.status not in (IterationStatus.created, IterationStatus.running):
             session.rollback()
             return iteration.phase
         step = _Step(session, iteration)
         try:
-            if iteration.status == "created":
+            if iteration.status == IterationStatus.created:
                 _create_policies(step)
                 session.flush()
-                iteration.status, iteration.phase = "running", PHASES[0]
+                iteration.status, iteration.phase = IterationStatus.running, PHASES[0]
             while iteration.phase in PHASE_STEPS and PHASE_STEPS[iteration.phase](step):
                 iteration.phase = PHASES[PHASES.index(iteration.phase) + 1]
             if iteration.phase == "done":
-                iteration.status = "done"
+                iteration.status = IterationStatus.done
         except IterationFailed as exc:
             step.outbox.clear()
-            iteration.status, iteration.error = "failed", str(exc)
+            iteration.status, iteration.error = IterationStatus.failed, str(exc)
         iteration.updated_at = utcnow()
         phase = iteration.phase
         session.commit()

@@ -47,7 +47,7 @@ def _reward_hook(
     if "finetune" not in policy.config and "reward_model_id" not in policy.config:
         return None
     import sim
-    from server.db.models import RewardModel
+    from server.db.models import RewardModel, RewardModelStatus
     from worker.training.finetune import FinetuneRewardConfig, PPORewardHook, make_reward_wrapper
     from worker.training.ppo.checkpoints import load_agent
     from worker.training.rm.export import load_reward_model
@@ -58,7 +58,7 @@ def _reward_hook(
         rm_id = policy.config.get("reward_model_id")
         with db.session() as session:
             row = session.get(RewardModel, rm_id) if rm_id is not None else None
-            if row is None or row.status != "ready" or not row.path:
+            if row is None or row.status != RewardModelStatus.ready or not row.path:
                 raise RuntimeError(f"policy {policy.id} needs a ready reward model, got {rm_id!r}")
             rm_path = row.path
         reward_model = load_reward_model(store.path(rm_path))

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from server.artifacts import ArtifactStore
-from server.db.models import BatchPurpose, RewardModel
+from server.db.models import BatchPurpose, RewardModel, RewardModelStatus
 from server.db.session import Database
 from server.repositories import labels as labels_repo
 from server.repositories import trajectories as trajectories_repo
@@ -68,12 +68,12 @@ def train_reward_model_row(
         row = session.get(RewardModel, reward_model_id)
         if row is None:
             raise ValueError(f"reward model {reward_model_id} does not exist")
-        if row.status == "ready" and row.path and store.path(row.path).is_dir():
+        if row.status == RewardModelStatus.ready and row.path and store.path(row.path).is_dir():
             return dict(row.metrics)
         config_values = dict(row.config)
         parent = session.get(RewardModel, row.parent_id) if row.parent_id else None
         parent_dir = store.path(parent.path) if parent is not None and parent.path else None
-        row.status = "training"
+        row.status = RewardModelStatus.training
         session.commit()
     ensemble_size = int(config_values.pop("ensemble_size", 1))
     labels = labelled_pairs(db, store)
@@ -93,7 +93,7 @@ def train_reward_model_row(
         row = session.get(RewardModel, reward_model_id)
         assert row is not None
         row.path = relative
-        row.status = "ready"
+        row.status = RewardModelStatus.ready
         estimates = {} if trained.labeler_estimates is None else {"labeler_model": trained.labeler_estimates}
         row.metrics = {**trained.metrics, "data": trained.data_summary, **estimates}
         session.commit()

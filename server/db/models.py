@@ -83,6 +83,29 @@ class JobStatus(enum.StrEnum):
     cancelled = "cancelled"
 
 
+class IterationStatus(enum.StrEnum):
+    """``created`` until the orchestrator starts it, ``running`` through its phases, then ``done``,
+    ``failed`` (a job ran out of attempts, a bad config) or ``cancelled`` (by an admin)."""
+
+    created = "created"
+    running = "running"
+    done = "done"
+    failed = "failed"
+    cancelled = "cancelled"
+
+
+class RewardModelStatus(enum.StrEnum):
+    """``created`` by its iteration's ``training_rm`` phase, ``training`` from the start of
+    ``rm.train`` (also after a training that raised: its job row has the reason), ``ready`` once its
+    files are saved; only a ready RM is downloaded, scores or fine-tunes. The workers never write
+    ``failed``: it marks an RM as not to be used (by hand; the tests do)."""
+
+    created = "created"
+    training = "training"
+    ready = "ready"
+    failed = "failed"
+
+
 class User(Base):
     """A labeler or an admin. Synthetic teachers are labelers whose ``profile`` holds their parameters."""
 
@@ -103,7 +126,9 @@ class Iteration(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     index: Mapped[int] = mapped_column(Integer)
     parent_id: Mapped[int | None] = mapped_column(ForeignKey("iteration.id"), default=None)
-    status: Mapped[str] = mapped_column(String(32), default="created")
+    status: Mapped[IterationStatus] = mapped_column(
+        _enum(IterationStatus, "iteration_status"), default=IterationStatus.created
+    )
     phase: Mapped[str | None] = mapped_column(String(32), default=None)
     config: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
     error: Mapped[str | None] = mapped_column(Text, default=None)
@@ -288,7 +313,9 @@ class RewardModel(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     iteration_id: Mapped[int | None] = mapped_column(ForeignKey("iteration.id"), default=None, index=True)
     parent_id: Mapped[int | None] = mapped_column(ForeignKey("reward_model.id"), default=None)
-    status: Mapped[str] = mapped_column(String(32), default="created")
+    status: Mapped[RewardModelStatus] = mapped_column(
+        _enum(RewardModelStatus, "reward_model_status"), default=RewardModelStatus.created
+    )
     path: Mapped[str | None] = mapped_column(String(512), default=None)
     config: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)
     metrics: Mapped[dict[str, Any]] = mapped_column(JSONType, default=dict)

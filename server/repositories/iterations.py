@@ -13,12 +13,14 @@ from server.db.models import (
     BatchPurpose,
     Checkpoint,
     Iteration,
+    IterationStatus,
     Job,
     Label,
     Pair,
     Policy,
     PolicyKind,
     RewardModel,
+    RewardModelStatus,
     Trajectory,
 )
 
@@ -40,12 +42,16 @@ def listed(session: Session, limit: int = 100) -> list[Iteration]:
 
 
 def running_ids(session: Session) -> list[int]:
-    return list(session.scalars(select(Iteration.id).where(Iteration.status.in_(("created", "running")))))
+    unfinished = (IterationStatus.created, IterationStatus.running)
+    return list(session.scalars(select(Iteration.id).where(Iteration.status.in_(unfinished))))
 
 
 def latest_done(session: Session) -> Iteration | None:
     return session.scalars(
-        select(Iteration).where(Iteration.status == "done").order_by(Iteration.id.desc()).limit(1)
+        select(Iteration)
+        .where(Iteration.status == IterationStatus.done)
+        .order_by(Iteration.id.desc())
+        .limit(1)
     ).first()
 
 
@@ -167,11 +173,11 @@ def ready_reward_model(session: Session, iteration: Iteration) -> RewardModel | 
     """The RM that judges an iteration's trajectories: its own when ready, else its parent
     iteration's ready RM (the one that fine-tuned its policies)."""
     own = reward_model_of(session, iteration.id)
-    if own is not None and own.status == "ready":
+    if own is not None and own.status == RewardModelStatus.ready:
         return own
     if iteration.parent_id is not None:
         parent = reward_model_of(session, iteration.parent_id)
-        if parent is not None and parent.status == "ready":
+        if parent is not None and parent.status == RewardModelStatus.ready:
             return parent
     return None
 

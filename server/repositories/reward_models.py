@@ -6,7 +6,7 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.db.models import RewardModel
+from server.db.models import RewardModel, RewardModelStatus
 
 LABELER_ESTIMATES_KEY = "labeler_model"
 """The key of ``reward_model.metrics`` that holds a labeler model's per-labeler estimates."""
@@ -23,7 +23,11 @@ def latest_with_labeler_estimates(session: Session, iteration_id: int | None = N
 
     The metrics are JSON (JSON on SQLite, JSONB on PostgreSQL), so the key is checked here rather
     than in SQL; ready RMs number one per iteration, and the newest usually has it."""
-    query = select(RewardModel).where(RewardModel.status == "ready").order_by(RewardModel.id.desc())
+    query = (
+        select(RewardModel)
+        .where(RewardModel.status == RewardModelStatus.ready)
+        .order_by(RewardModel.id.desc())
+    )
     if iteration_id is not None:
         query = query.where(RewardModel.iteration_id == iteration_id)
     for row in session.scalars(query.execution_options(yield_per=16)):

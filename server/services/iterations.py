@@ -13,7 +13,16 @@ from sqlalchemy.orm import Session
 
 from server.config import Settings
 from server.db.base import utcnow
-from server.db.models import BatchPurpose, Iteration, Job, JobStatus, Policy, PolicyKind, VideoStatus
+from server.db.models import (
+    BatchPurpose,
+    Iteration,
+    IterationStatus,
+    Job,
+    JobStatus,
+    Policy,
+    PolicyKind,
+    VideoStatus,
+)
 from server.db.session import begin_write
 from server.jobs import enqueue_after_commit
 from server.repositories import batches as batches_repo
@@ -68,7 +77,7 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
     elif not body.from_scratch:
         parent = repo.latest_done(session)
     if parent is not None:
-        if parent.status != "done":
+        if parent.status != IterationStatus.done:
             raise Invalid(f"parent_id: iteration {parent.id} is {parent.status}, not done")
         missing = sorted(set(body.tasks) - set(parent.config.get("tasks", [])))
         if missing:
@@ -87,7 +96,7 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
     iteration = Iteration(
         index=parent.index + 1 if parent is not None else repo.next_index(session),
         parent_id=parent.id if parent is not None else None,
-        status="created",
+        status=IterationStatus.created,
         config=config,
         created_at=utcnow(),
         updated_at=utcnow(),
@@ -138,7 +147,7 @@ def progress(session: Session, iteration: Iteration, jobs: list[Job]) -> list[Ph
     for index, phase in enumerate(PHASES[:-1]):
         current = labels_in if phase == "labeling" else succeeded.get(PHASE_JOB_KIND[phase], 0)
         state: Literal["pending", "active", "done"]
-        if iteration.status == "done" or index < current_index:
+        if iteration.status == IterationStatus.done or index < current_index:
             state = "done"
         elif index == current_index:
             state = "active"
@@ -209,9 +218,9 @@ def cancel(session: Session, iteration_id: int) -> Iteration:
     finishes its work, and the orchestrator ignores the result)."""
     begin_write(session)
     iteration = _get(session, iteration_id, for_update=True)
-    if iteration.status in ("done", "failed", "cancelled"):
+    if iteration.status in (IterationStatus.done, IterationStatus.failed, IterationStatus.cancelled):
         raise Conflict(f"iteration {iteration_id} is already {iteration.status}")
-    iteration.status = "cancelled"
+    iteration.status = IterationStatus.cancelled
     iteration.updated_at = utcnow()
     jobs_repo.cancel_open_of_iteration(session, iteration_id, error="iteration cancelled", now=utcnow())
     session.commit()
@@ -222,7 +231,7 @@ def advance(session: Session, settings: Settings, iteration_id: int) -> Iteratio
     """End labeling now: train the RM on the labels that are in."""
     begin_write(session)
     iteration = _get(session, iteration_id, for_update=True)
-    if iteration.status != "running" or iteration.phase != "labeling":
+    if iteration.status != IterationStatus.running or iteration.phase != "labeling":
         raise Conflict(
             f"iteration {iteration_id} is {iteration.status} in phase {iteration.phase}; "
             "only labeling can be advanced by hand, the other phases advance when their jobs finish"
@@ -301,7 +310,7 @@ def evaluate(
     body = body or EvaluateRequest()
     begin_write(session)
     iteration = _get(session, iteration_id, for_update=True)
-    if iteration.status in ("failed", "cancelled"):
+    if iteration.status in (IterationStatus.failed, IterationStatus.cancelled):
         raise Conflict(
             f"iteration {iteration_id} is {iteration.status}: its trajectories cannot be evaluated"
         )

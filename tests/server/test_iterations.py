@@ -191,6 +191,22 @@ def test_launch_read_and_cancel(client, admin):
     assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
     again = client.post(f"/api/v1/iterations/{iteration_id}/cancel", headers=admin.headers)
     assert again.status_code == 409
+    assert again.json()["detail"] == f"iteration {iteration_id} is already cancelled"
+
+
+def test_the_status_enums_are_what_the_rest_schema_and_the_rows_say():
+    """``IterationPublic.status`` lists the values of ``IterationStatus``; both enums are ``str``
+    enums, so a status formats, compares and serialises as its plain value."""
+    import json
+    import typing
+
+    from server.db.models import IterationStatus, RewardModelStatus
+    from server.schemas.iterations import Status
+
+    assert list(typing.get_args(Status)) == [member.value for member in IterationStatus]
+    for member in [*IterationStatus, *RewardModelStatus]:
+        assert member == member.value and f"{member}" == member.value
+        assert json.dumps({"status": member}) == json.dumps({"status": member.value})
 
 
 def test_a_committed_iteration_whose_message_cannot_be_sent_is_202_once(client, admin, app, tmp_path, caplog):

@@ -88,3 +88,138 @@ def test_upgrading_a_database_of_the_previous_schema_keeps_its_batches_and_pairs
     engine.dispose()
     assert tuple(batch) == (7, 1, "uniform", None)
     assert tuple(pair) == (9, 1, None, None)
+
+
+ITERATION_STATUSES = ("created", "running", "done", "failed", "cancelled")
+REWARD_MODEL_STATUSES = ("created", "training", "ready", "failed")
+
+
+def _rows_at_0005(connection) -> None:
+    """Iterations and reward models in every status, and rows of other tables that point at them
+    (SQLite rebuilds both tables for their CHECK constraints: the references must survive)."""
+    from sqlalchemy import text
+
+    for offset, status in enumerate(ITERATION_STATUSES):
+        connection.execute(
+            text(
+                'INSERT INTO iteration (id, "index", parent_id, status, phase, config, created_at, updated_at) '
+                "VALUES (:id, :id, :parent, :status, 'labeling', '{}', CURRENT_TIMESTAMP, CURRENT_TIMESTAMP)"
+            ),
+            {"id": 10 + offset, "parent": 10 + offset - 1 if offset else None, "status": status},
+        )
+    for offset, status in enumerate(REWARD_MODEL_STATUSES):
+        connection.execute(
+            text(
+                "INSERT INTO reward_model (id, iteration_id, parent_id, status, config, metrics, created_at) "
+                "VALUES (:id, :iteration, :parent, :status, '{}', '{}', CURRENT_TIMESTAMP)"
+            ),
+            {
+                "id": 20 + offset,
+                "iteration": 10 + offset,
+                "parent": 20 + offset - 1 if offset else None,
+                "status": status,
+            },
+        )
+    connection.execute(
+        text(
+            "INSERT INTO job (id, kind, iteration_id, target_id, status, current, attempts, created_at) "
+            "VALUES (30, 'rm.train', 11, 21, 'running', 0, 1, CURRENT_TIMESTAMP)"
+        )
+    )
+    connection.execute(
+        text(
+            "INSERT INTO batch (id, iteration_id, purpose, size, labels_per_pair, created_at) "
+            "VALUES (31, 12, 'train', 0, 1, CURRENT_TIMESTAMP)"
+        )
+    )
+    connection.execute(
+        text(
+            "INSERT INTO policy (id, iteration_id, task, seed, kind, config, created_at) "
+            "VALUES (32, 12, 'HandOver', 0, 'original', '{}', CURRENT_TIMESTAMP)"
+        )
+    )
+    connection.execute(
+        text(
+            'INSERT INTO training_metric (id, reward_model_id, step, "values", created_at) '
+            "VALUES (33, 22, 1, '{}', CURRENT_TIMESTAMP)"
+        )
+    )
+
+
+def test_upgrading_a_database_of_the_previous_schema_keeps_its_iteration_and_reward_model_statuses(
+    database_url,
+):
+    """A database at 0005 (statuses as free strings) with iterations and reward models in every
+    status, and jobs, batches, policies and metrics pointing at them, upgrades to head: every row
+    and reference stays, the ORM reads the statuses as the enums, and a status outside them is
+    refused by the database from then on."""
+    import pytest
+    from sqlalchemy import text
+    from sqlalchemy.exc import IntegrityError
+    from sqlalchemy.orm import Session
+
+    from server.db.models import Iteration, IterationStatus, RewardModel, RewardModelStatus
+
+    downgrade(database_url, "0005")
+    engine = create_engine(database_url)
+    with engine.begin() as connection:
+        _rows_at_0005(connection)
+    engine.dispose()
+    upgrade(database_url)
+    engine = create_engine(database_url)
+    with engine.connect() as connection:
+        iterations = connection.execute(text("SELECT id, parent_id, status FROM iteration ORDER BY id")).all()
+        reward_models = connection.execute(
+            text("SELECT id, iteration_id, parent_id, status FROM reward_model ORDER BY id")
+        ).all()
+        references = connection.execute(
+            text(
+                "SELECT (SELECT iteration_id FROM job WHERE id = 30), (SELECT iteration_id FROM batch), "
+                "(SELECT iteration_id FROM policy), (SELECT reward_model_id FROM training_metric)"
+            )
+        ).one()
+    assert [tuple(row) for row in iterations] == [
+        (10 + i, 10 + i - 1 if i else None, status) for i, status in enumerate(ITERATION_STATUSES)
+    ]
+    assert [tuple(row) for row in reward_models] == [
+        (20 + i, 10 + i, 20 + i - 1 if i else None, status) for i, status in enumerate(REWARD_MODEL_STATUSES)
+    ]
+    assert tuple(references) == (11, 12, 12, 22)
+    with Session(engine) as session:
+        assert [row.status for row in session.query(Iteration).order_by(Iteration.id)] == list(
+            IterationStatus
+        )
+        assert [row.status for row in session.query(RewardModel).order_by(RewardModel.id)] == list(
+            RewardModelStatus
+        )
+    for table in ("iteration", "reward_model"):
+        with pytest.raises(IntegrityError), engine.begin() as connection:
+            connection.execute(text(f"UPDATE {table} SET status = 'paused' WHERE id IN (10, 20)"))
+    engine.dispose()
+
+
+def test_a_status_outside_the_enums_stops_the_upgrade_and_changes_nothing(database_url):
+    """At 0005 a status is any string: one that the enums do not know stops the upgrade with the
+    table, value and row named, and the database stays at 0005 with its rows as they were."""
+    import pytest
+    from sqlalchemy import text
+
+    downgrade(database_url, "0005")
+    engine = create_engine(database_url)
+    with engine.begin() as connection:
+        _rows_at_0005(connection)
+        connection.execute(text("UPDATE reward_model SET status = 'paused' WHERE id = 21"))
+    try:
+        with pytest.raises(
+            RuntimeError, match=r"reward_model: 1 row\(s\) with status 'paused' \(first id 21\)"
+        ):
+            upgrade(database_url)
+        with engine.connect() as connection:
+            assert connection.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0005"
+            statuses = connection.execute(text("SELECT status FROM reward_model ORDER BY id")).scalars().all()
+        assert statuses == ["created", "paused", "ready", "failed"]
+    finally:
+        with engine.begin() as connection:
+            connection.execute(text("UPDATE reward_model SET status = 'training' WHERE id = 21"))
+        engine.dispose()
+        upgrade(database_url)  # the next test (one database per session on PostgreSQL) expects head

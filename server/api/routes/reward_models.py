@@ -7,7 +7,7 @@ from fastapi import APIRouter, HTTPException, status
 from fastapi.responses import StreamingResponse
 
 from server.api.deps import AdminDep, ArtifactStoreDep, SessionDep
-from server.db.models import RewardModel
+from server.db.models import RewardModel, RewardModelStatus
 from server.repositories import reward_models as reward_models_repo
 from server.schemas.errors import error_responses
 from server.schemas.ids import PathId
@@ -19,6 +19,7 @@ router = APIRouter(
 
 
 def to_public(row: RewardModel) -> RewardModelPublic:
+    ready = row.status == RewardModelStatus.ready
     return RewardModelPublic(
         id=row.id,
         iteration_id=row.iteration_id,
@@ -27,7 +28,7 @@ def to_public(row: RewardModel) -> RewardModelPublic:
         config=row.config,
         metrics=row.metrics,
         created_at=row.created_at,
-        download_url=f"/api/v1/reward-models/{row.id}/download" if row.status == "ready" else None,
+        download_url=f"/api/v1/reward-models/{row.id}/download" if ready else None,
     )
 
 
@@ -58,7 +59,7 @@ def download_reward_model(
     row = session.get(RewardModel, reward_model_id)
     if row is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"reward model {reward_model_id} not found")
-    if row.status != "ready" or not row.path:
+    if row.status != RewardModelStatus.ready or not row.path:
         raise HTTPException(
             status.HTTP_409_CONFLICT, f"reward model {reward_model_id} is {row.status}, not ready"
         )
