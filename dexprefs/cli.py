@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TransferSpeedColumn
 
 from dexprefs import services
+from dexprefs.evaluate_cli import evaluate
 from dexprefs.iterations_cli import app as iteration_app
 from dexprefs.report_cli import app as report_app
 from dexprefs.teach_cli import teach
@@ -28,6 +29,7 @@ app.add_typer(user_app, name="user")
 app.add_typer(iteration_app, name="iteration")
 app.command("teach")(teach)
 app.command("train")(train)
+app.command("evaluate")(evaluate)
 app.add_typer(report_app, name="report")
 console = Console(stderr=True)
 

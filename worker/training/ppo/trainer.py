@@ -56,6 +56,9 @@ CheckpointCallback = Callable[[Path, "EvalResult | None"], None]
 
 EPISODE_WINDOW = 100
 """Episode statistics in the metrics are over the last 100 finished episodes (as Bi-DexHands)."""
+EVAL_SEED_OFFSET = 104729
+"""Checkpoint evaluations run their episodes on seed `config.seed + EVAL_SEED_OFFSET`: the same
+episodes at every checkpoint of a run, other episodes than its training envs'."""
 
 # Fields that change the networks or their inputs: a resumed run must agree on them.
 _ARCH_FIELDS = ("task", "actor_hidden", "critic_hidden", "normalize_obs", "obs_clip", "num_envs")
@@ -344,7 +347,7 @@ def train_policy(
                     cfg.task,
                     cfg.eval_episodes,
                     cfg.keep_success_threshold,
-                    seed=cfg.seed + 104729,
+                    seed=cfg.seed + EVAL_SEED_OFFSET,
                     deterministic=cfg.eval_deterministic,
                     env_factory=env_factory,
                 )
