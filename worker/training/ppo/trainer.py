@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -45,6 +44,7 @@ from worker.training.ppo.losses import (
     scheduled_log_std,
     value_loss,
 )
+from worker.training.ppo.metrics import EpisodeWindow, metrics_row
 from worker.training.ppo.networks import Agent, agent_from_config
 
 MetricsCallback = Callable[[dict[str, Any]], None]
@@ -54,8 +54,6 @@ ProgressCallback = Callable[[int, int], None]
 CheckpointCallback = Callable[[Path, "EvalResult | None"], None]
 """`(checkpoint folder, evaluation or None)` after every checkpoint."""
 
-EPISODE_WINDOW = 100
-"""Episode statistics in the metrics are over the last 100 finished episodes (as Bi-DexHands)."""
 EVAL_SEED_OFFSET = 104729
 """Checkpoint evaluations run their episodes on seed `config.seed + EVAL_SEED_OFFSET`: the same
 episodes at every checkpoint of a run, other episodes than its training envs'."""
@@ -75,10 +73,6 @@ class TrainResult:
     checkpoints: list[Path] = field(default_factory=list)
     evaluations: list[EvalResult] = field(default_factory=list)
     metrics: list[dict[str, Any]] = field(default_factory=list)
-
-
-def _mean_or_none(xs: Sequence[float]) -> float | None:
-    return float(np.mean(xs)) if len(xs) else None
 
 
 def train_policy(
@@ -104,7 +98,8 @@ def train_policy(
     shaped_reward (mean per env step of the rollout), episode_return, episode_shaped_return,
     episode_length, success_rate (over the last EPISODE_WINDOW finished episodes, None before the
     first), episodes_finished (this iteration), kl, kl_max, lr, lr_mean, pg_loss, v_loss, entropy,
-    diversity_loss, clip_fraction, action_std, collect_s, update_s, iteration_s, env_steps_per_s.
+    diversity_loss, clip_fraction, action_std, collect_s, update_s, iteration_s, env_steps_per_s,
+    then the reward transform's stats averaged over the rollout (`metrics.py: metrics_row`).
 
     `kl` and `kl_max` are the mean and max over the iteration's minibatches of KL(collection
     policy || policy before that minibatch's step), joint over action dims: it grows through the
@@ -162,10 +157,7 @@ def train_policy(
     )
     obs = torch.as_tensor(env.reset(), dtype=torch.float32, device=dev)
     ep_return, ep_shaped, ep_len = np.zeros(N), np.zeros(N), np.zeros(N, dtype=np.int64)
-    win_return: deque[float] = deque(maxlen=EPISODE_WINDOW)
-    win_shaped: deque[float] = deque(maxlen=EPISODE_WINDOW)
-    win_len: deque[int] = deque(maxlen=EPISODE_WINDOW)
-    win_success: deque[float] = deque(maxlen=EPISODE_WINDOW)
+    episodes = EpisodeWindow()
 
     for iteration in range(start_iteration, cfg.total_iterations + 1):
         t0 = time.perf_counter()
@@ -233,10 +225,7 @@ def train_policy(
             ep_len += 1
             success = np.asarray(info["success"], dtype=bool)
             for i in np.flatnonzero(done):
-                win_return.append(float(ep_return[i]))
-                win_shaped.append(float(ep_shaped[i]))
-                win_len.append(int(ep_len[i]))
-                win_success.append(float(success[i]))
+                episodes.add(float(ep_return[i]), float(ep_shaped[i]), int(ep_len[i]), float(success[i]))
             episodes_finished += int(done.sum())
             ep_return[done], ep_shaped[done], ep_len[done] = 0.0, 0.0, 0
             obs = torch.as_tensor(next_obs, dtype=torch.float32, device=dev)
@@ -295,36 +284,22 @@ def train_policy(
         t_update = time.perf_counter()
 
         # ---- 4. metrics ----
-        row: dict[str, Any] = {
-            "iteration": iteration,
-            "total_iterations": cfg.total_iterations,
-            "global_step": global_step,
-            "variant": cfg.variant,
-            "n_finished": len(frozen),
-            "task_reward": buf.task_rewards.mean().item(),
-            "shaped_reward": buf.rewards.mean().item(),
-            "episode_return": _mean_or_none(win_return),
-            "episode_shaped_return": _mean_or_none(win_shaped),
-            "episode_length": _mean_or_none(win_len),
-            "success_rate": _mean_or_none(win_success),
-            "episodes_finished": episodes_finished,
-            "kl": float(np.mean(stats["kl"])),
-            "kl_max": float(np.max(stats["kl"])),
-            "lr": lr,
-            "lr_mean": float(np.mean(stats["lr"])),
-            "pg_loss": float(np.mean(stats["pg"])),
-            "v_loss": float(np.mean(stats["v"])),
-            "entropy": float(np.mean(stats["ent"])),
-            "diversity_loss": float(np.mean(stats["div"])),
-            "clip_fraction": float(np.mean(stats["clipfrac"])),
-            "action_std": agent.log_std.exp().mean().item(),
-            "collect_s": t_collect - t0,
-            "update_s": t_update - t_collect,
-            "iteration_s": t_update - t0,
-            "env_steps_per_s": N * T / max(t_update - t0, 1e-9),
-        }
-        # The shaping terms (r_hf, c, penalty, ...) averaged over the rollout; never over PPO's own keys.
-        row.update({k: float(np.mean(v)) for k, v in reward_terms.items() if k not in row})
+        row = metrics_row(
+            cfg,
+            iteration=iteration,
+            global_step=global_step,
+            n_finished=len(frozen),
+            buf=buf,
+            episodes=episodes,
+            episodes_finished=episodes_finished,
+            stats=stats,
+            lr=lr,
+            action_std=agent.log_std.exp().mean().item(),
+            reward_terms=reward_terms,
+            t0=t0,
+            t_collect=t_collect,
+            t_update=t_update,
+        )
         result.metrics.append(row)
         result.iteration = iteration
         if on_metrics is not None:
