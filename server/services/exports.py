@@ -2,7 +2,9 @@
 
 The zip is produced while it is sent: rows are read from the database in chunks, written as
 Parquet row groups into the zip entry, and the compressed bytes are handed to the response as
-they appear, so memory stays flat however many labels there are.
+they appear, so memory stays flat however many labels there are. This module says what goes in
+the zip (the tables' columns and records, the JSON files, the card); ``export_zip.py`` writes the
+entries.
 
 Contents: ``labels.parquet`` (one row per label), ``labelers.parquet`` (one row per labeler with
 labels in the export, with the account's ``profile``: a synthetic teacher's parameters, and the
@@ -15,9 +17,8 @@ from __future__ import annotations
 
 import json
 import subprocess
-import time
 import zipfile
-from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from functools import lru_cache
@@ -26,15 +27,15 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 from sqlalchemy.orm import Session
 
-from server.artifacts import ArtifactStore, UnsafePathError
+from server.artifacts import ArtifactStore
 from server.db.models import RewardModel
 from server.repositories import exports as exports_repo
 from server.repositories import iterations as iterations_repo
 from server.repositories import labels as labels_repo
 from server.repositories import reward_models as reward_models_repo
+from server.services.export_zip import ZipSink, write_parquet, write_stored_files
 
 CHUNK_ROWS = 20_000
 
@@ -136,49 +137,15 @@ def code_version() -> str:
     return f"{package}+{commit}" if commit else package
 
 
-class _Sink:
-    """A write-only stream that collects what zipfile writes until the generator takes it."""
+@dataclass(frozen=True)
+class _Table:
+    """One Parquet table of the zip: its entry, its columns, its rows and how a row becomes a record."""
 
-    def __init__(self) -> None:
-        self._chunks: list[bytes] = []
-
-    def write(self, data: bytes) -> int:
-        self._chunks.append(bytes(data))
-        return len(data)
-
-    def flush(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-    def take(self) -> bytes:
-        data = b"".join(self._chunks)
-        self._chunks.clear()
-        return data
-
-
-class _Counted:
-    """A zip entry with the ``tell`` that Parquet's writer asks for."""
-
-    def __init__(self, raw: Any) -> None:
-        self._raw = raw
-        self._position = 0
-        self.closed = False
-
-    def write(self, data: bytes) -> int:
-        self._raw.write(data)
-        self._position += len(data)
-        return len(data)
-
-    def tell(self) -> int:
-        return self._position
-
-    def flush(self) -> None:
-        pass
-
-    def close(self) -> None:
-        self.closed = True
+    name: str
+    schema: pa.Schema
+    rows: Callable[[Session, int | None, int], exports_repo.Chunks]
+    """The ``exports_repo`` function that reads the rows, in chunks."""
+    record: Callable[[Sequence[Any]], dict[str, Any]]
 
 
 def stream_preferences(
@@ -186,26 +153,43 @@ def stream_preferences(
 ) -> Iterator[bytes]:
     """The export zip of ``batch_id``'s pairs (None: every pair), as compressed bytes while it is
     written: the five Parquet tables, the arrays, ``configs.json``, ``metadata.json``, the card."""
-    sink = _Sink()
+    sink = ZipSink()
     with (
         open_session() as session,
         zipfile.ZipFile(sink, mode="w", compression=zipfile.ZIP_DEFLATED) as archive,
     ):
-        counts: dict[str, int] = {}
-        yield from _labels_table(archive, sink, session, batch_id, counts)
         estimates = _LabelerEstimates.newest(session)
-        yield from _labelers_table(archive, sink, session, batch_id, estimates, counts)
-        yield from _pairs_table(archive, sink, session, batch_id, counts)
-        arrays: list[tuple[int, str]] = []
-        yield from _trajectories_table(archive, sink, session, batch_id, arrays, counts)
-        yield from _policies_table(archive, sink, session, batch_id, counts)
-        missing_arrays = yield from _write_arrays(archive, sink, store, arrays)
+        arrays: list[tuple[str, str]] = []
+        counts: dict[str, int] = {}
+        for table in _tables(estimates, arrays):
+            chunks = table.rows(session, batch_id, CHUNK_ROWS)
+            rows = yield from write_parquet(archive, sink, table.name, table.schema, chunks, table.record)
+            counts[table.name.removesuffix(".parquet")] = rows
+        missing_arrays = yield from write_stored_files(archive, sink, store, arrays)
         archive.writestr("configs.json", json.dumps(_configs(session, batch_id), indent=2, default=str))
         metadata = _metadata(session, batch_id, counts, len(arrays), missing_arrays, estimates)
         archive.writestr("metadata.json", json.dumps(metadata, indent=2, default=str))
         archive.writestr("README.md", dataset_card(metadata))
         yield sink.take()
     yield sink.take()
+
+
+def _tables(estimates: _LabelerEstimates, arrays: list[tuple[str, str]]) -> list[_Table]:
+    """The five tables, in the order they are written. ``arrays`` gets, while the trajectories
+    are written, each one's ``(arrays/<trajectory_id>.npz, npz path in the store)``."""
+
+    def trajectory_record(row: Sequence[Any]) -> dict[str, Any]:
+        arrays_file = f"arrays/{row[0]}.npz"
+        arrays.append((arrays_file, row[9]))
+        return dict(zip(TRAJECTORY_SCHEMA.names, [*row[:9], arrays_file], strict=True))
+
+    return [
+        _Table("labels.parquet", LABEL_SCHEMA, exports_repo.label_rows, _label_record),
+        _Table("labelers.parquet", LABELER_SCHEMA, exports_repo.labeler_rows, estimates.record),
+        _Table("pairs.parquet", PAIR_SCHEMA, exports_repo.pair_rows, _pair_record),
+        _Table("trajectories.parquet", TRAJECTORY_SCHEMA, exports_repo.trajectory_rows, trajectory_record),
+        _Table("policies.parquet", POLICY_SCHEMA, exports_repo.policy_rows, _policy_record),
+    ]
 
 
 def _label_record(row: Sequence[Any]) -> dict[str, Any]:
@@ -228,12 +212,14 @@ def _label_record(row: Sequence[Any]) -> dict[str, Any]:
     }
 
 
-def _labels_table(
-    archive: zipfile.ZipFile, sink: _Sink, session: Session, batch_id: int | None, counts: dict[str, int]
-) -> Iterator[bytes]:
-    """``labels.parquet``: one row per label."""
-    rows = exports_repo.label_rows(session, batch_id, CHUNK_ROWS)
-    yield from _write_table(archive, sink, "labels.parquet", LABEL_SCHEMA, rows, _label_record, counts)
+def _pair_record(row: Sequence[Any]) -> dict[str, Any]:
+    """A row of ``exports_repo.pair_rows`` as a ``pairs.parquet`` record."""
+    return dict(zip(PAIR_SCHEMA.names, [*row[:2], str(row[2]), *row[3:]], strict=True))
+
+
+def _policy_record(row: Sequence[Any]) -> dict[str, Any]:
+    """A row of ``exports_repo.policy_rows`` as a ``policies.parquet`` record."""
+    return dict(zip(POLICY_SCHEMA.names, [*row[:4], str(row[4]), *row[5:]], strict=True))
 
 
 @dataclass(frozen=True)
@@ -269,96 +255,6 @@ class _LabelerEstimates:
             "rm_flip_probability": self.of.get(uid) if self.parameter == "eps" else None,
             "rm_temperature": self.of.get(uid) if self.parameter == "beta" else None,
         }
-
-
-def _labelers_table(
-    archive: zipfile.ZipFile,
-    sink: _Sink,
-    session: Session,
-    batch_id: int | None,
-    estimates: _LabelerEstimates,
-    counts: dict[str, int],
-) -> Iterator[bytes]:
-    """``labelers.parquet``: one row per labeler with labels in the export."""
-    rows = exports_repo.labeler_rows(session, batch_id, CHUNK_ROWS)
-    yield from _write_table(archive, sink, "labelers.parquet", LABELER_SCHEMA, rows, estimates.record, counts)
-
-
-def _pairs_table(
-    archive: zipfile.ZipFile, sink: _Sink, session: Session, batch_id: int | None, counts: dict[str, int]
-) -> Iterator[bytes]:
-    """``pairs.parquet``: one row per pair."""
-    rows = exports_repo.pair_rows(session, batch_id, CHUNK_ROWS)
-    yield from _write_table(
-        archive,
-        sink,
-        "pairs.parquet",
-        PAIR_SCHEMA,
-        rows,
-        lambda r: dict(zip(PAIR_SCHEMA.names, [*r[:2], str(r[2]), *r[3:]], strict=True)),
-        counts,
-    )
-
-
-def _trajectories_table(
-    archive: zipfile.ZipFile,
-    sink: _Sink,
-    session: Session,
-    batch_id: int | None,
-    arrays: list[tuple[int, str]],
-    counts: dict[str, int],
-) -> Iterator[bytes]:
-    """``trajectories.parquet``: one row per trajectory in the pairs; ``arrays`` gets each one's
-    ``(trajectory_id, npz_path)``."""
-
-    def trajectory_record(row: Sequence[Any]) -> dict[str, Any]:
-        arrays.append((row[0], row[9]))
-        return dict(zip(TRAJECTORY_SCHEMA.names, [*row[:9], f"arrays/{row[0]}.npz"], strict=True))
-
-    rows = exports_repo.trajectory_rows(session, batch_id, CHUNK_ROWS)
-    yield from _write_table(
-        archive, sink, "trajectories.parquet", TRAJECTORY_SCHEMA, rows, trajectory_record, counts
-    )
-
-
-def _policies_table(
-    archive: zipfile.ZipFile, sink: _Sink, session: Session, batch_id: int | None, counts: dict[str, int]
-) -> Iterator[bytes]:
-    """``policies.parquet``: one row per policy of those trajectories."""
-    rows = exports_repo.policy_rows(session, batch_id, CHUNK_ROWS)
-    yield from _write_table(
-        archive,
-        sink,
-        "policies.parquet",
-        POLICY_SCHEMA,
-        rows,
-        lambda r: dict(zip(POLICY_SCHEMA.names, [*r[:4], str(r[4]), *r[5:]], strict=True)),
-        counts,
-    )
-
-
-def _write_arrays(
-    archive: zipfile.ZipFile, sink: _Sink, store: ArtifactStore, arrays: list[tuple[int, str]]
-) -> Generator[bytes, None, int]:
-    """``arrays/<trajectory_id>.npz`` for each stored file; returns how many were missing."""
-    missing_arrays = 0
-    for trajectory_id, relative in arrays:
-        try:
-            source = store.path(relative)
-        except UnsafePathError:
-            source = None
-        if source is None or not source.is_file():
-            missing_arrays += 1
-            continue
-        # Stored, not deflated: float arrays hardly compress, and deflating them would cost most
-        # of the export's time.
-        entry = zipfile.ZipInfo(f"arrays/{trajectory_id}.npz", date_time=time.gmtime()[:6])
-        entry.compress_type = zipfile.ZIP_STORED
-        with open(source, "rb") as src, archive.open(entry, "w", force_zip64=True) as dst:
-            while block := src.read(1 << 20):
-                dst.write(block)
-                yield sink.take()
-    return missing_arrays
 
 
 def _configs(session: Session, batch_id: int | None) -> dict[str, Any]:
@@ -399,28 +295,6 @@ def _metadata(
             "policies.parquet": POLICY_SCHEMA.names,
         },
     }
-
-
-def _write_table(
-    archive: zipfile.ZipFile,
-    sink: _Sink,
-    name: str,
-    schema: pa.Schema,
-    chunks: Iterable[Sequence[Sequence[Any]]],
-    to_row: Callable[[Sequence[Any]], dict[str, Any]],
-    counts: dict[str, int],
-) -> Iterator[bytes]:
-    rows = 0
-    with archive.open(name, "w", force_zip64=True) as raw:
-        entry = _Counted(raw)
-        with pq.ParquetWriter(entry, schema) as writer:
-            for chunk in chunks:
-                records = [to_row(row) for row in chunk]
-                writer.write_batch(pa.RecordBatch.from_pylist(records, schema=schema))
-                rows += len(records)
-                yield sink.take()
-    counts[name.removesuffix(".parquet")] = rows
-    yield sink.take()
 
 
 def dataset_card(metadata: dict[str, Any]) -> str:
