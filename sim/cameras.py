@@ -10,6 +10,7 @@ which matters when two clips play side by side; ``fit="trajectory"`` fits the un
 (objects that fly far away stay in view, at the price of a smaller picture); ``fit="model"`` uses the
 model's ``qpos0`` only (identical framing for every clip of the task).
 
+The geometry of the fit (bounding points, the hands' reach, camera axes) is in ``sim/camera_geometry.py``.
 Nothing here creates a GL context: this module is safe to import anywhere.
 """
 
@@ -22,6 +23,15 @@ from typing import Literal
 
 import mujoco
 import numpy as np
+
+from sim.camera_geometry import (
+    apply_pose,
+    auto_azimuth,
+    camera_axes,
+    geom_spheres,
+    hand_roots,
+    reach_direction,
+)
 
 __all__ = [
     "CameraPreset",
@@ -229,42 +239,6 @@ def rest_pose(model: mujoco.MjModel) -> np.ndarray:
     return np.array(model.qpos0, dtype=np.float64)
 
 
-_SIGNS = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
-
-
-def _geom_spheres(
-    model: mujoco.MjModel, data: mujoco.MjData, geoms: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Points and radii that bound the geoms: the 8 corners of each geom's local bounding box
-    (``geom_aabb``, radius 0), or its bounding sphere (``geom_rbound``) when it has no box."""
-    aabb = np.asarray(model.geom_aabb[geoms], dtype=np.float64)  # [G, 6]: centre, half sizes
-    pos = np.asarray(data.geom_xpos[geoms], dtype=np.float64)
-    mat = np.asarray(data.geom_xmat[geoms], dtype=np.float64).reshape(-1, 3, 3)
-    has_box = np.all(aabb[:, 3:] > 0, axis=1)
-    local = aabb[:, None, :3] + _SIGNS[None] * aabb[:, None, 3:]  # [G, 8, 3]
-    corners = pos[:, None, :] + np.einsum("gij,gkj->gki", mat, local)
-    pts = [corners[has_box].reshape(-1, 3), pos[~has_box]]
-    rb = np.asarray(model.geom_rbound[geoms], dtype=np.float64)[~has_box]
-    rb[rb <= 0] = 0.01
-    radii = np.concatenate([np.zeros(int(has_box.sum()) * 8), rb])
-    return np.concatenate(pts), radii
-
-
-def _apply_pose(
-    model: mujoco.MjModel,
-    data: mujoco.MjData,
-    qpos: np.ndarray,
-    mocap_pos: np.ndarray | None,
-    mocap_quat: np.ndarray | None,
-) -> None:
-    data.qpos[:] = qpos
-    if mocap_pos is not None and model.nmocap:
-        data.mocap_pos[:] = mocap_pos
-    if mocap_quat is not None and model.nmocap:
-        data.mocap_quat[:] = mocap_quat
-    mujoco.mj_kinematics(model, data)
-
-
 def fit_camera(
     model: mujoco.MjModel,
     preset: CameraPreset = DEFAULT_PRESET,
@@ -313,9 +287,9 @@ def fit_camera(
     all_c: list[np.ndarray] = []
     all_r: list[np.ndarray] = []
     for q, p, r in poses:
-        _apply_pose(model, data, q, p, r)
+        apply_pose(model, data, q, p, r)
         if len(geoms):
-            c, rad = _geom_spheres(model, data, geoms)
+            c, rad = geom_spheres(model, data, geoms)
         else:  # a static scene: fall back to MuJoCo's own statistics
             c = np.array([model.stat.center], dtype=np.float64)
             rad = np.array([max(float(model.stat.extent) * 0.5, 1e-3)])
@@ -335,13 +309,13 @@ def fit_camera(
         # the direction comes from the hands alone (articulated trees), in the first pose: objects
         # and goal markers are placed at random on reset, hands are not, so every clip of a task
         # is seen from the same side
-        _apply_pose(model, data, *poses[0])
-        hands = geoms[np.isin(model.body_rootid[model.geom_bodyid[geoms]], _hand_roots(model))]
-        pts = _geom_spheres(model, data, hands)[0] if len(hands) else centers
-        azimuth = _auto_azimuth(pts[:, :2], np.ones(len(pts)))
+        apply_pose(model, data, *poses[0])
+        hands = geoms[np.isin(model.body_rootid[model.geom_bodyid[geoms]], hand_roots(model))]
+        pts = geom_spheres(model, data, hands)[0] if len(hands) else centers
+        azimuth = auto_azimuth(pts[:, :2], np.ones(len(pts)))
         # of the two side views, take the one the fingers point towards (palms and fingertips in view,
         # not the backs of the forearms); undecided when the hands point at each other
-        reach = _reach_direction(model, data)
+        reach = reach_direction(model, data)
         view = np.array([math.cos(math.radians(azimuth)), math.sin(math.radians(azimuth))])
         if float(view @ reach) > 0.05:
             azimuth = azimuth - 180.0 if azimuth > 0 else azimuth + 180.0
@@ -350,7 +324,7 @@ def fit_camera(
     fy = math.radians(fovy if fovy is not None else float(model.vis.global_.fovy))
     ty = math.tan(fy / 2.0) / preset.margin
     tx = math.tan(fy / 2.0) * aspect / preset.margin
-    fwd, up, right = _camera_axes(azimuth, elevation)
+    fwd, up, right = camera_axes(azimuth, elevation)
     if preset.lookat is not None:
         look = np.asarray(preset.lookat, dtype=np.float64)
     else:
@@ -379,56 +353,6 @@ def fit_camera(
         fit_radius=radius,
         fit_center=(float(center[0]), float(center[1]), float(center[2])),
     )
-
-
-def _hand_roots(model: mujoco.MjModel) -> np.ndarray:
-    """Root bodies of the articulated trees with at least 6 bodies (hands; objects are smaller)."""
-    roots = np.asarray(model.body_rootid)[1:]
-    ids, counts = np.unique(roots, return_counts=True)
-    return ids[counts >= 6]
-
-
-def _reach_direction(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
-    """Sum over articulated trees (hands) of (mean leaf body position - root body position), x-y only."""
-    parents = np.asarray(model.body_parentid)
-    has_child = np.zeros(model.nbody, dtype=bool)
-    has_child[parents[1:]] = True
-    roots = np.asarray(model.body_rootid)
-    total = np.zeros(2)
-    for root in _hand_roots(model):
-        members = np.nonzero(roots == root)[0]
-        leaves = members[~has_child[members]]
-        total += (data.xpos[leaves].mean(axis=0) - data.xpos[root])[:2]
-    return total
-
-
-def _camera_axes(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Forward, up and right unit vectors of MuJoCo's free camera (degrees in, as ``MjvCamera``)."""
-    az, el = math.radians(azimuth), math.radians(elevation)
-    fwd = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
-    up = np.array([-math.sin(el) * math.cos(az), -math.sin(el) * math.sin(az), math.cos(el)])
-    return fwd, up, np.cross(fwd, up)
-
-
-def _auto_azimuth(xy: np.ndarray, weights: np.ndarray) -> float:
-    """Azimuth (degrees) of a camera that looks perpendicular to the main horizontal axis of ``xy``."""
-    if len(xy) < 2:
-        return 90.0
-    w = weights / weights.sum()
-    mean = (xy * w[:, None]).sum(axis=0)
-    d = xy - mean
-    cov = (d * w[:, None]).T @ d
-    evals, evecs = np.linalg.eigh(cov)
-    if evals[-1] <= 1e-12 or evals[-1] < 1.05 * evals[0]:
-        return 90.0  # no dominant axis
-    axis = evecs[:, -1]
-    # sign convention so the result does not flip with tiny pose changes: the larger component is > 0
-    k = int(np.argmax(np.abs(axis)))
-    if axis[k] < 0:
-        axis = -axis
-    view_deg = math.degrees(math.atan2(axis[1], axis[0])) + 90.0
-    # MuJoCo's free camera looks along (cos az, sin az) in the horizontal plane
-    return float((view_deg + 180.0) % 360.0 - 180.0)
 
 
 def with_overrides(preset: CameraPreset, **kw: object) -> CameraPreset:
