@@ -1,4 +1,4 @@
-"""A train batch chosen by the parent RM: the candidates of :func:`worker.orchestrator.candidate_pairs`
+"""A train batch chosen by the parent RM: the candidates of :func:`worker.pair_candidates.candidate_pairs`
 scored by :mod:`worker.training.rm.selection` (``disagreement`` or ``entropy``), the top-scored
 ones kept beside a uniformly drawn share, and every pair's score stored with the batch."""
 
@@ -9,7 +9,7 @@ from server.db.models import BatchPurpose
 from server.db.session import Database, begin_write
 from server.repositories import batches as batches_repo
 from server.repositories import iterations as repo
-from worker.orchestrator import candidate_pairs, scored_selection, train_candidate_rows
+from worker.pair_candidates import candidate_pairs, scored_selection, train_candidate_rows
 from worker.reward_models import rm_trajectory
 
 

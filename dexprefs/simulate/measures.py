@@ -32,7 +32,7 @@ def heldout_accuracy(
     RM's mean score orders the two trajectories as the criterion does; and the number of pairs.
 
     ``same_policy`` True keeps only pairs of one policy's rollouts (never served as train pairs:
-    those are of different policies, ``worker.orchestrator.candidate_pairs``), False only pairs of two policies, None both.
+    those are of different policies, ``worker.pair_candidates.candidate_pairs``), False only pairs of two policies, None both.
     """
     by_task: dict[str, list[int]] = defaultdict(list)
     for tid, row in trajectories.items():

@@ -1,7 +1,7 @@
 """Celery task of an evaluated iteration's analysis (queue ``sim``): RM scores, diversity, t-SNE.
 
 Sent by ``POST /api/v1/iterations/{id}/evaluate`` after its job row commits; the reaper may send
-it again (``worker.orchestrator.RESENDABLE``), so it is ``task(target_id, job_id)`` and idempotent.
+it again (``worker.iteration_jobs.RESENDABLE``), so it is ``task(target_id, job_id)`` and idempotent.
 """
 
 from __future__ import annotations

@@ -1,0 +1,80 @@
+"""The policies an iteration trains, created when it starts (docs/iterations.md).
+
+Iteration 1 trains tasks x seeds from scratch; a later one fine-tunes one child per parent policy
+with the parent iteration's reward model, under the iteration's ``finetune_ppo`` settings.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from server.db.base import utcnow
+from server.db.models import Policy, PolicyKind, RewardModelStatus
+from server.repositories import iterations as repo
+from worker.iteration_jobs import IterationFailed, Step
+
+BUDGET_KEYS = ("env_steps", "total_iterations")
+
+
+def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> dict[str, Any]:
+    """The iteration's ``ppo`` under its ``finetune_ppo``; a budget given in ``finetune_ppo`` (in env
+    steps or iterations) replaces the originals' budget instead of sitting beside it."""
+    base = dict(ppo)
+    if any(key in finetune_ppo for key in BUDGET_KEYS):
+        for key in BUDGET_KEYS:
+            base.pop(key, None)
+    return {**base, **finetune_ppo}
+
+
+def create_policies(step: Step) -> None:
+    """Iteration 1: tasks x seeds from scratch. Later: one rm_finetuned child per parent policy,
+    starting from the checkpoint the parent iteration selected for the parent (see
+    `worker.policies.finetune_start`), rewarded by the parent iteration's RM."""
+    import sim
+
+    iteration, config = step.iteration, step.config
+    unknown = sorted(set(config["tasks"]) - set(sim.list_tasks()))
+    if unknown:
+        raise IterationFailed(f"unknown task(s) {', '.join(unknown)}; known: {', '.join(sim.list_tasks())}")
+    ppo = dict(config.get("ppo", {}))
+    if iteration.parent_id is None:
+        for task in config["tasks"]:
+            for seed in range(int(config["seeds_per_task"])):
+                step.session.add(
+                    Policy(
+                        iteration_id=iteration.id,
+                        task=task,
+                        seed=seed,
+                        kind=PolicyKind.original,
+                        name=f"{task}-it{iteration.index}-s{seed}",
+                        config=ppo,
+                        created_at=utcnow(),
+                    )
+                )
+        return
+    reward_model = repo.reward_model_of(step.session, iteration.parent_id)
+    if reward_model is None or reward_model.status != RewardModelStatus.ready:
+        raise IterationFailed(f"parent iteration {iteration.parent_id} has no ready reward model")
+    parents = [p for p in repo.policies_of(step.session, iteration.parent_id) if p.task in config["tasks"]]
+    missing = sorted(set(config["tasks"]) - {p.task for p in parents})
+    if missing:
+        raise IterationFailed(
+            f"parent iteration {iteration.parent_id} has no policies of {', '.join(missing)}"
+        )
+    for parent in parents:
+        step.session.add(
+            Policy(
+                iteration_id=iteration.id,
+                task=parent.task,
+                seed=parent.seed,
+                kind=PolicyKind.rm_finetuned,
+                name=f"{parent.task}-it{iteration.index}-s{parent.seed}-rm",
+                parent_id=parent.id,
+                config={
+                    **finetune_ppo_config(ppo, config.get("finetune_ppo", {})),
+                    "reward_model_id": reward_model.id,
+                    "finetune": dict(config.get("finetune", {})),
+                },
+                created_at=utcnow(),
+            )
+        )
