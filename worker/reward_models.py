@@ -61,8 +61,8 @@ def train_reward_model_row(
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, object]:
     """Train the row's RM (config from the row), save it under ``reward_models/<id>``, record it."""
+    from worker.training.rm.config import RMTrainConfig
     from worker.training.rm.export import train_and_save
-    from worker.training.rm.trainer import RMTrainConfig
 
     with db.session() as session:
         row = session.get(RewardModel, reward_model_id)

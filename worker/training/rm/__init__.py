@@ -1,5 +1,6 @@
 """The task-agnostic reward model r_HF (docs/reward_model.md): windows, model, loss, trainer, ensemble, export."""
 
+from worker.training.rm.config import ProgressFn, RMTrainConfig
 from worker.training.rm.ensemble import (
     EnsembleResult,
     RewardEnsemble,
@@ -23,17 +24,10 @@ from worker.training.rm.loss import (
     preference_probability,
     temperature_model_loss,
 )
+from worker.training.rm.metrics import evaluate
 from worker.training.rm.model import RewardModel, RewardModelConfig, StepRewardBuffer, step_rewards
-from worker.training.rm.trainer import (
-    ProgressFn,
-    RewardModelTrainer,
-    RMTrainConfig,
-    TrainResult,
-    evaluate,
-    prepare_data,
-    train_reward_model,
-    validation_mask,
-)
+from worker.training.rm.trainer import RewardModelTrainer, TrainResult, train_reward_model
+from worker.training.rm.training_data import prepare_data, validation_mask
 from worker.training.rm.windows import (
     WINDOW,
     LabelledPair,

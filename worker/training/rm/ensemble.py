@@ -21,16 +21,11 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from worker.training.rm.config import ProgressFn, RMTrainConfig
 from worker.training.rm.labelers import label_counts, mean_estimates
 from worker.training.rm.model import RewardModel
-from worker.training.rm.trainer import (
-    ProgressFn,
-    RewardModelTrainer,
-    RMTrainConfig,
-    TrainResult,
-    init_model,
-    prepare_data,
-)
+from worker.training.rm.trainer import RewardModelTrainer, TrainResult, init_model
+from worker.training.rm.training_data import prepare_data
 from worker.training.rm.windows import LabelledPair, PreferencePair, Trajectory, build_window_dataset
 
 

@@ -28,9 +28,10 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from worker.training.rm.config import ProgressFn, RMTrainConfig
 from worker.training.rm.ensemble import RewardEnsemble, train_ensemble
 from worker.training.rm.model import RewardModel, RewardModelConfig
-from worker.training.rm.trainer import ProgressFn, RMTrainConfig, train_reward_model
+from worker.training.rm.trainer import train_reward_model
 from worker.training.rm.windows import LabelledPair, PreferencePair
 
 TORCHSCRIPT_NAME = "reward_model.pt"

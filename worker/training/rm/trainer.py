@@ -11,10 +11,10 @@ its return difference, and takes the labeler model's likelihood of it; the per-l
 parameters train jointly, at ``labeler_lr``, on the same LR schedule. Early stopping then
 watches that model's validation loss (``val_labeler_loss``).
 
-Validation split by pair: a pair id goes to validation when a salted hash of it falls below
-``val_fraction``. The split therefore never depends on which other pairs exist, so as labels
-accumulate over iterations a validation pair stays a validation pair, and a warm-started RM has
-never trained on any of its parent's validation pairs.
+Validation split by pair (a salted hash of the pair id, stable as labels accumulate):
+:mod:`worker.training.rm.training_data`. The settings are :class:`RMTrainConfig`
+(:mod:`worker.training.rm.config`); the validation metrics :func:`evaluate`
+(:mod:`worker.training.rm.metrics`). Their names are importable from here too.
 
 Early stopping (``early_stopping=True``): every ``eval_every`` steps, at the last step, and at
 step 0 when warm-started (so the parent's weights compete as the best), the mean
@@ -26,13 +26,11 @@ without a best, and the weights of the best evaluation are returned (restored).
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
 import math
 import os
 import time
-from collections.abc import Callable, Hashable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -40,81 +38,28 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from worker.training.rm.labelers import LabelerModelName, LabelerNoise, label_counts, labelers_of
+from worker.training.rm.config import ProgressFn, RMTrainConfig
+from worker.training.rm.labelers import LabelerNoise, label_counts, labelers_of
 from worker.training.rm.loss import bradley_terry_loss
+from worker.training.rm.metrics import evaluate
 from worker.training.rm.model import RewardModel, RewardModelConfig
-from worker.training.rm.windows import (
-    WINDOW,
-    LabelledPair,
-    NotSurePolicy,
-    PreferencePair,
-    WindowDataset,
-    build_window_dataset,
-    to_preferences,
-    window_dim,
-)
+from worker.training.rm.training_data import PreparedData, prepare_data, split_fraction, validation_mask
+from worker.training.rm.windows import LabelledPair, PreferencePair, WindowDataset, window_dim
 
-ProgressFn = Callable[[int, int], None]
-"""progress(current, total): steps done so far and the step budget (Celery ``update_state``)."""
-
-
-@dataclass
-class RMTrainConfig:
-    """How a reward model is trained; saved as JSON beside every RM."""
-
-    window: int = WINDOW
-    """M, control steps per window."""
-    lr: float = 1e-3
-    """Adam learning rate at step 0."""
-    batch_size: int = 4096
-    """Window pairs per optimizer step, drawn uniformly with replacement from the training windows."""
-    lr_step_size: int = 1000
-    """StepLR: the learning rate is multiplied by ``lr_gamma`` every this many steps."""
-    lr_gamma: float = 0.5
-    """StepLR decay factor."""
-    max_steps: int = 50_000
-    """Optimizer steps at most (the paper's 50000 "epochs"); early stopping may end sooner."""
-    not_sure: NotSurePolicy = "drop"
-    """``drop``: leave ``not_sure`` labels out; ``soft``: keep them with target 0.5."""
-    val_fraction: float = 0.1
-    """Share of pair ids held out for validation (by a salted hash of the pair id)."""
-    split_salt: str = "dexprefs-rm-v1"
-    """Salt of the split hash; keep it fixed across iterations so validation pairs stay held out."""
-    early_stopping: bool = True
-    """Stop when the validation loss has not improved for ``patience`` evaluations; keep the best."""
-    eval_every: int = 250
-    """Steps between validation evaluations."""
-    patience: int = 8
-    """Evaluations without a new best validation loss before stopping (8 x 250 = 2 LR halvings)."""
-    min_delta: float = 1e-4
-    """A validation loss counts as a new best only if lower than the best by more than this."""
-    eval_batch_size: int = 16384
-    """Windows per forward pass during evaluation (memory only, not results)."""
-    progress_every: int = 50
-    """Steps between progress callbacks."""
-    checkpoint_every: int = 500
-    """Steps between resumable checkpoints when the trainer is given a checkpoint path (0: never)."""
-    seed: int = 0
-    """Seeds the initial weights (when not warm-started) and the batch sampling."""
-    device: str = "cpu"
-    """Torch device for training."""
-    labeler_model: LabelerModelName = "none"
-    """``none``: Bradley-Terry on window pairs, every label alike; ``mistake``: a flip probability
-    eps_u per labeler; ``temperature``: an inverse temperature beta_u per labeler (both learned
-    with the RM on whole labels, :mod:`worker.training.rm.labelers`)."""
-    labeler_lr: float = 0.05
-    """Adam learning rate of the per-labeler parameters at step 0 (same StepLR as ``lr``); higher
-    than the RM's because each is one number fitted from a few hundred labels."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> RMTrainConfig:
-        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
-
-    def save_json(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True))
+__all__ = [
+    "PreparedData",
+    "ProgressFn",
+    "RMTrainConfig",
+    "RewardModelTrainer",
+    "TrainResult",
+    "evaluate",
+    "init_model",
+    "load_parent",
+    "prepare_data",
+    "split_fraction",
+    "train_reward_model",
+    "validation_mask",
+]
 
 
 @dataclass
@@ -132,86 +77,6 @@ class TrainResult:
     val_pair_ids: list[Hashable] = field(default_factory=list)
     labeler_estimates: dict[str, Any] | None = None
     """The labeler model's learned value per labeler (`LabelerNoise.estimates`); None for ``none``."""
-
-
-def split_fraction(pair_id: Hashable, salt: str) -> float:
-    """A fixed pseudo-random number in [0, 1) for a pair id (blake2b of salt and str(id))."""
-    digest = hashlib.blake2b(f"{salt}:{pair_id}".encode(), digest_size=8).digest()
-    return int.from_bytes(digest, "big") / 2.0**64
-
-
-def validation_mask(pair_ids: Sequence[Hashable], val_fraction: float, salt: str) -> np.ndarray:
-    """bool [len(pair_ids)]: true for entries whose pair id is held out for validation.
-
-    Entries with the same pair id (several labelers) always land on the same side. When the
-    hash puts no pair in validation although ``val_fraction > 0`` and there are at least two
-    distinct pairs (tiny data sets), the pair with the smallest hash is held out.
-    """
-    u = np.asarray([split_fraction(p, salt) for p in pair_ids], dtype=np.float64)
-    mask = u < val_fraction
-    if val_fraction > 0 and not mask.any() and len(set(pair_ids)) >= 2:
-        mask = u == u.min()
-    return mask
-
-
-def _batched_scores(model: torch.nn.Module, ds: WindowDataset, batch: int, device: torch.device) -> Tensor:
-    """Scores of every window pair of ``ds``: [N, 2] (preferred, other), no grad."""
-    out = []
-    with torch.no_grad():
-        for lo in range(0, ds.num_windows, batch):
-            w1, w2 = ds.windows(np.arange(lo, min(lo + batch, ds.num_windows)))
-            x = torch.from_numpy(np.concatenate([w1, w2])).to(device)
-            r = model(x)
-            out.append(torch.stack([r[: len(w1)], r[len(w1) :]], dim=1).cpu())
-    return torch.cat(out) if out else torch.zeros(0, 2)
-
-
-def evaluate(
-    model: torch.nn.Module,
-    ds: WindowDataset,
-    batch: int = 16384,
-    device: str | torch.device = "cpu",
-    noise: LabelerNoise | None = None,
-) -> dict[str, float]:
-    """Loss and accuracies of ``model`` on ``ds``.
-
-    loss: mean Bradley-Terry loss over all window pairs (soft targets included).
-    window_accuracy: share of decisive window pairs with r(preferred) > r(other).
-    pair_accuracy: share of decisive pairs whose preferred trajectory has the higher mean
-    window score over their aligned windows, the pair-level prediction.
-    labeler_loss (only with ``noise``): mean negative log-likelihood of the labels with windows
-    under that labeler model, each label's delta its summed window differences.
-    """
-    if ds.num_windows == 0:
-        empty = {"loss": math.nan, "window_accuracy": math.nan, "pair_accuracy": math.nan}
-        return empty | ({"labeler_loss": math.nan} if noise is not None else {})
-    was_training = model.training
-    model.eval()
-    r = _batched_scores(model, ds, batch, torch.device(device))
-    model.train(was_training)
-    target = torch.from_numpy(ds.target)
-    loss = float(bradley_terry_loss(r[:, 0], r[:, 1], target))
-    d = (r[:, 0] - r[:, 1]).numpy().astype(np.float64)
-    decisive = ds.target != 0.5
-    window_acc = float(np.mean(d[decisive] > 0)) if decisive.any() else math.nan
-    n = np.bincount(ds.pair_index, minlength=ds.num_pairs)
-    pair_d = np.bincount(ds.pair_index, weights=d, minlength=ds.num_pairs) / np.maximum(n, 1)
-    pair_ok = (n > 0) & (ds.pair_target != 0.5)
-    pair_acc = float(np.mean(pair_d[pair_ok] > 0)) if pair_ok.any() else math.nan
-    out = {"loss": loss, "window_accuracy": window_acc, "pair_accuracy": pair_acc}
-    if noise is not None:
-        used = np.flatnonzero(n > 0)
-        delta = torch.from_numpy(np.bincount(ds.pair_index, weights=d, minlength=ds.num_pairs)[used])
-        on = noise.raw.device
-        with torch.no_grad():
-            out["labeler_loss"] = float(
-                noise.loss(
-                    delta.float().to(on),
-                    noise.indices([ds.pair_labelers[j] for j in used]),
-                    torch.from_numpy(ds.pair_target[used]).to(on),
-                )
-            )
-    return out
 
 
 def load_parent(model: RewardModel, parent: RewardModel | Mapping[str, Tensor]) -> None:
@@ -460,31 +325,6 @@ class RewardModelTrainer:
             val_pair_ids=list(self.val_ds.pair_ids) if self.val_ds else [],
             labeler_estimates=noise.estimates(label_counts(self.train_ds)) if noise is not None else None,
         )
-
-
-@dataclass(frozen=True)
-class PreparedData:
-    """Labels turned into train / validation windows, split by pair."""
-
-    train: WindowDataset
-    val: WindowDataset | None
-    summary: dict[str, int]
-
-
-def prepare_data(labels: Sequence[LabelledPair | PreferencePair], config: RMTrainConfig) -> PreparedData:
-    """Labels -> preference pairs (``not_sure`` per config) -> windows -> split by pair id."""
-    prefs = to_preferences(labels, config.not_sure)
-    ds = build_window_dataset(prefs, config.window)
-    val_mask = validation_mask(ds.pair_ids, config.val_fraction, config.split_salt)
-    train = ds.subset(~val_mask)
-    val = ds.subset(val_mask) if val_mask.any() else None
-    summary = {
-        "labels": len(labels),
-        "not_sure_dropped": len(labels) - len(prefs),
-        "pairs": len(set(ds.pair_ids)),
-        "windows": ds.num_windows,
-    }
-    return PreparedData(train=train, val=val, summary=summary)
 
 
 def train_reward_model(
