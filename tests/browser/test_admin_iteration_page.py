@@ -9,7 +9,7 @@ import pytest
 from server.artifacts import ArtifactStore
 from server.db.base import utcnow
 from server.db.models import Pair
-from tests.server.test_report_plots import _label, build_evaluated_iteration
+from tests.server.dashboard_rows import build_evaluated_iteration, label_pair
 
 pytestmark = pytest.mark.browser
 
@@ -77,7 +77,7 @@ def test_the_iteration_page_shows_progress_and_the_report(live_server, db, setti
     # A label arrives: the bar moves at the next refresh, and the labels section follows.
     with db.session() as session:
         pair = session.get(Pair, built.train_pair_ids[1])
-        _label(session, pair, built.labeler_ids[0], pair.trajectory_a_id, utcnow())
+        label_pair(session, pair, built.labeler_ids[0], pair.trajectory_a_id, utcnow())
         session.commit()
     labeling = page.locator('#phases tr[data-phase="labeling"]')
     expect(labeling.locator('[data-field="count"]')).to_have_text("3 / 4", timeout=10_000)

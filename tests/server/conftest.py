@@ -1,0 +1,19 @@
+"""Fixtures that several files of the server tests share."""
+
+from __future__ import annotations
+
+import pytest
+
+from server.artifacts import ArtifactStore
+from tests.server.dashboard_rows import Built, build_evaluated_iteration
+
+
+@pytest.fixture
+def store(app) -> ArtifactStore:
+    return app.state.store
+
+
+@pytest.fixture
+def built(db, store) -> Built:
+    """The two iterations of ``build_evaluated_iteration``."""
+    return build_evaluated_iteration(db, store)
