@@ -17,3 +17,11 @@ def store(app) -> ArtifactStore:
 def built(db, store) -> Built:
     """The two iterations of ``build_evaluated_iteration``."""
     return build_evaluated_iteration(db, store)
+
+
+@pytest.fixture
+def sent(monkeypatch):
+    """Celery messages the API sends after commit, by task name."""
+    messages: list[tuple[str, tuple]] = []
+    monkeypatch.setattr("server.jobs.send_now", lambda _settings, name, *args: messages.append((name, args)))
+    return messages

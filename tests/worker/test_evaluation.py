@@ -11,7 +11,7 @@ from server.artifacts import ArtifactStore
 from server.db.models import Iteration, Job, JobStatus, RewardModel, Trajectory
 from server.services.iterations import evaluate
 from server.services.reports import iteration_report
-from tests.server.test_reports import build_loop, pairs_of
+from tests.server.loop_rows import build_loop, pairs_of
 from worker.evaluation import evaluate_iteration, tsne_path
 from worker.reports.diversity import load_joint_pos, mean_pairwise_distance
 from worker.training.rm.export import load_reward_model, train_and_save
