@@ -1,11 +1,16 @@
-"""Fixtures that several files of the server tests share."""
+"""Fixtures and marks that several files of the server tests share."""
 
 from __future__ import annotations
 
 import pytest
 
 from server.artifacts import ArtifactStore
+from tests.conftest import PG_URL
 from tests.server.dashboard_rows import Built, build_evaluated_iteration
+
+postgresql_only = pytest.mark.skipif(
+    not PG_URL, reason="row-lock order: SQLite has one writer at a time and no row locks"
+)
 
 
 @pytest.fixture
