@@ -4,15 +4,16 @@ oracle teacher labelling through the HTTP API, two iterations with evaluation, a
 Iteration 2 fine-tunes with the RM-only objective of the paper's ablation (eq. rm_obj2, `r_HF -
 beta * log(pi / pi_original)`, beta 1), not the paper's `r_task + 0.2 c r_HF`: with originals this
 far from converged, the task term moves the policies further than the RM does, and under it the
-fine-tuned set came out worse on every criterion tried
+fine-tuned set comes out worse on every criterion tried
 (docs/experiments/2026-12-14-loop-before-competent-originals/README.md).
 Without it, the RM's pull is what the criterion measures.
 
 The teacher's criterion is finger spread (neighbouring fingers' flexion apart, less is better), a
 property of posture: the mean actions set it (they are position targets), so a policy can change
-it within 100 iterations, and the RM learns it from sampled rollouts. Joint-limit margin moved as
-reliably (8 of 8 runs) but its RM 1 held-out accuracy sat at 78.7-79.4 % at this budget; action
-magnitude and jerk are mostly the exploration noise, which PPO moves slowly.
+it within 100 iterations, and the RM learns it from sampled rollouts. Joint-limit margin moves as
+reliably, but at this budget its first RM's held-out accuracy (78.7-79.4 %) stays under the 80 %
+asserted below; action magnitude and jerk are mostly the exploration noise, which PPO moves
+slowly.
 """
 
 from __future__ import annotations
@@ -50,12 +51,12 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         "DEXPREFS_BROKER_URL": f"sqla+sqlite:///{tmp_path / 'broker.sqlite'}",
         "DEXPREFS_RESULT_BACKEND": f"db+sqlite:///{tmp_path / 'results.sqlite'}",
         "DEXPREFS_ARTIFACTS_DIR": str(tmp_path / "artifacts"),
-        # The RM's 512-wide layers: 2 threads train it at 22 steps/s, 1 thread at 15 (2 cores).
+        # Two threads: the RM's 512-wide layers train about 1.5 times as fast as on one (2 cores).
         "DEXPREFS_TORCH_THREADS": "2",
     }
     out = tmp_path / "report"
     command = [sys.executable, "-m", "dexprefs.cli", "simulate", "--config", str(config), "--out", str(out)]
-    # 405 s alone on 2 cores (RM batch 512 at 2 threads; 665 s at batch 1024 and 1 thread).
+    # The 720 s limit leaves room over the ~405 s the smoke loop takes alone on 2 cores.
     # Its own session, so that a timeout also stops the server and the workers it started.
     process = subprocess.Popen(
         command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -84,8 +85,9 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         assert record["teachers"]["oracle"]["rm_heldout_pairs"] >= 20
     assert first["reward_model"]["id"] != second["reward_model"]["id"]
     # Each RM learned the teacher's criterion on pairs it never saw labelled, within-policy pairs
-    # included (seen: RM 1 85.1-91.3 % of 195, RM 2 83.9-87.5 % of 1290; with 120 pairs RM 2 was 77.6-81.9 %);
-    # the second is also judged on the fine-tuned trajectories and their pairs with the originals.
+    # included; the second is also judged on the fine-tuned trajectories and their pairs with the
+    # originals. 0.8 sits under the smoke config's 85-91 % (RM 1, 195 held-out pairs) and 84-88 %
+    # (RM 2, 1290) at its 240 pairs a batch; with 120 pairs RM 2 gives 78-82 %.
     for record in (first, second):
         assert record["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.8, record["teachers"]["oracle"]
     assert first["labels"]["eval"] is None  # iteration 1 trained originals only
@@ -102,8 +104,8 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
             == 3 * TINY["rollouts_per_checkpoint"]
         )
     # The RM moved the policies toward what the teacher prefers, measured by the hidden criterion
-    # on the exported arrays (seen: -0.0055 -> -0.0047, -0.0050, -0.0050, and -0.0060 -> -0.0054 at RM batch 512; 7 of the 9 policies
-    # improved, the other two moved by -0.0001 or less; with 120 pairs -0.0051 twice).
+    # on the exported arrays. The set means are compared, not single policies: a set's mean rises
+    # by 0.0005-0.0008 (from -0.0055 to -0.0060), while a single policy can fall by up to 0.0001.
     for task in TINY["tasks"]:
         assert by_set[(task, "rm_finetuned")]["mean"] > by_set[(task, "original")]["mean"], by_set
     # Each fine-tuned policy is reported against the original it started from.

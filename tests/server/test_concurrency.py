@@ -100,10 +100,10 @@ def test_a_crowd_larger_than_the_connection_pool_queues_instead_of_failing(
 ):
     """150 requests at once against a server with 2-3 pooled connections and 40 request threads.
 
-    A request must hold a connection only while it runs. Before, it kept the one its
-    authentication had opened while it queued for a thread, and one that had answered kept its
-    own until a thread was free to close its session: a crowd larger than the thread pool ran
-    the connection pool dry (the old code fails here: the pool timeout's 500s broke connections).
+    A request must hold a connection only while it runs: not the one its authentication opened
+    while it queues for a thread, nor, once it has answered, its own until a thread is free to
+    close its session. Either lets a crowd larger than the thread pool run the connection pool
+    dry, and the pool timeout's 500s then break connections.
     """
     live_server.stop()
     live_server.env |= {"DEXPREFS_DATABASE_POOL_SIZE": "1", "DEXPREFS_DATABASE_POOL_TIMEOUT": "3"}

@@ -2,8 +2,7 @@
 it (eq. rm_obj1), and than the policy it started from (eq. rm_obj2, the RM-only objective); the
 reward-engineering baseline, on the same start, spends less actuator effort than task-only PPO.
 
-Issue 7, "Done when": a short fine-tune with an RM that rewards smoothness lowers joint jerk of
-the policy on a real task (seeded). End to end on the real sim, tiny budgets, everything seeded:
+End to end on the real sim, tiny budgets, everything seeded:
 
 1. RM: trained on synthetic labels where lower joint jerk wins (`jerk_labels`), so what the RM
    calls "human-like" is known: smooth.
@@ -14,56 +13,52 @@ the policy on a real task (seeded). End to end on the real sim, tiny budgets, ev
    `kl_ablation` (eq. rm_obj2, r_HF - beta * log(pi / pi_original), no task term), and the
    baseline `reward_engineering` (r_task - c * (0.01 ||tau||^2 + 0.02 tau . qdot), the torques
    from the actuators via `info["hand_torques"]`, the paper's coefficients).
-4. Joint jerk (and actuator effort) of the original and the four fine-tuned policies: mean squared third difference of `info["joint_pos"]` (both
-   hands, scaled to [-1, 1]) per step and joint, differences across an episode end left out, on
-   rollouts from a seed no run trained on.
+4. Joint jerk (and actuator effort) of the original and the four fine-tuned policies: mean
+   squared third difference of `info["joint_pos"]` (both hands, scaled to [-1, 1]) per step and
+   joint, differences across an episode end left out, on rollouts from a seed no run trained on.
 
-Jerk is measured on sampled rollouts: the stochastic policy is what the RM reward was computed on
-while fine-tuning, and at this budget it is the measure that moves consistently. Deterministic
-(mean-action) rollouts of these tiny policies barely move (jerk ~1e-5, against ~2e-3 sampled)
-and their order between rm and task flipped on one seed of four, so they are printed, not asserted.
+What is asserted, and why the margins are where they are (ranges over seeds 0-3 of everything:
+RM, PPO, envs):
 
-Measured on 15 Dec 2026, seeds 0 / 1 / 2 / 3 of everything (RM, PPO, envs):
-    sampled jerk   original     2.11e-3 / 2.12e-3 / 2.16e-3 / 2.05e-3
-                   rm           2.28e-3 / 2.24e-3 / 2.30e-3 / 2.13e-3
-                   task         2.37e-3 / 2.33e-3 / 2.46e-3 / 2.22e-3   rm / task 0.96 / 0.96 / 0.94 / 0.96
-                   kl_ablation  2.08e-3 / 2.10e-3 / 2.13e-3 / 2.04e-3   of the original 0.983 / 0.991 / 0.989 / 0.996
-    deterministic  original     5.5e-6 / 1.6e-5 / 5.8e-6 / 5.7e-6
-                   rm           8.5e-5 / 7.4e-6 / 5.0e-5 / 9.9e-6
-                   task         8.8e-5 / 3.0e-5 / 5.7e-5 / 7.2e-6
-                   kl_ablation  5.1e-6 / 1.1e-5 / 6.0e-6 / 5.7e-6
-When the test was first written (older PPO) rm / task was 0.93-0.95 and the shaped reward per
-step of the rm fine-tune rose from -0.07..0.13 (first 20 iterations) to 0.14..0.40 (last 20).
-With 16 envs instead of 64 (and 200 original iterations) rm / task was 0.93 / 0.95 / 1.02 over
-seeds 0-2: the smaller batch is too noisy for this claim, so the test uses 64.
+- The RM ranks held-out pairs by jerk (pair accuracy >= 0.9), and its term reaches the policy:
+  r_HF and the shaped reward per step of the `rm` fine-tune are higher over its last 20
+  iterations than over its first 20 (the shaped reward by more than 0.05).
+- `rm` against `task`: sampled jerk below 0.98 of task's. More PPO on the task reward makes the
+  policy jerkier (+8 to +14 % over the original); the RM term holds about half of that back
+  (+4 to +9 %), so rm / task is 0.94-0.97. It does not take the policy below the original in
+  100 iterations, and that is not asserted.
+- `kl_ablation` against the original: without the task term pulling the other way, the RM alone
+  takes the policy below where it started (0.983-0.996 of the original's jerk); its mean
+  log-ratio to the original over the last 20 iterations is above 0 (it moved).
+- `reward_engineering` against `task`: actuator effort below 0.95 of task's (0.81-0.94 on seeds
+  0-2) at about the same task reward per step, with a penalty above 0 in its last metrics row.
 
-Below the original takes the RM-only objective. More PPO on the task reward makes the policy
-jerkier (task: +8 to +14 % over the original); the rm_obj1 fine-tune holds about half of that back
-(rm: +4 to +8 %) but does not go below the original in 100 iterations. Without the task term
-(kl_ablation, beta 1) the same budget ends below the original on every seed tried, by 0.4-1.7 %.
-Both rollouts draw the same noise (one generator seed), so the ratio compares the policies, not
-two noise draws. beta 1, not the module default 20: at 20 a change of r_HF over its whole range
-buys a log-ratio of 0.005, and the policy stays where it started
-(docs/experiments/2026-12-14-loop-before-competent-originals/README.md, "Without the task reward"). beta 0.1 was no better (0.979 / 0.989 / 0.982 / 1.005 of the original), nor 200
-iterations at beta 1 (seeds 1-3: 0.993 / 0.983 / 0.991).
+Why these measures and settings:
 
-Actuator effort (0.01 ||tau||^2 + 0.02 tau . qdot per step, sampled rollouts), seeds 0 / 1:
-original 0.337 / 0.346, task 0.447 / 0.402, reward_engineering 0.361 / 0.357 (0.81 / 0.89 of
-task), with the same task reward per step as task (0.051 / 0.048 against 0.052 / 0.047).
-
-Why the gains are small: sampled jerk is mostly the exploration noise (state-independent std
-0.3), and Adam at the adaptive lr (~1e-4 per step, the KL budget goes to the mean network)
-moves log-std by ~1e-2 in 2000 steps. The RM score rises much faster than jerk falls: part of
-what the policy learns is what the synthetic RM likes besides smoothness.
-
-Why init_noise_std 0.3: a policy trained for the paper's budget has an exploration std far
-below PPO's initial 0.8, which 50 CPU iterations do not reach, so the original starts there. At
-std 0.8 the RM sees noise only (r_HF is nearly flat in the noise level there) and the fine-tune
-changed nothing (what was tried first).
-
-Why alpha 2 with c = 1 (`adaptive_c=False`): with the paper's alpha 0.2 and c = |mean r_task|
-(~0.04 per step here) the RM term is ~0.008 per step and needs the paper's 5000 iterations;
-this test checks the direction the RM reward moves the policy in 100.
+- Jerk on sampled rollouts: the stochastic policy is what the RM reward was computed on while
+  fine-tuning, and at this budget it is the measure that moves consistently. Deterministic
+  (mean-action) rollouts of these tiny policies barely move (jerk ~1e-5, against ~2e-3 sampled)
+  and rm and task swap order on one seed of four, so they are printed, not asserted. Both
+  rollouts draw the same noise (one generator seed), so a ratio compares the policies, not two
+  noise draws.
+- 64 envs: with 16 (and 200 original iterations) rm / task spans 0.93-1.02 over seeds 0-2; the
+  smaller batch is too noisy for this claim.
+- beta 1, not the module default 20: at 20 a change of r_HF over its whole range buys a log-ratio
+  of 0.005, and the policy stays where it started
+  (docs/experiments/2026-12-14-loop-before-competent-originals/README.md, "Without the task
+  reward"). beta 0.1 (0.979-1.005 of the original) and 200 iterations at beta 1 (0.983-0.993,
+  seeds 1-3) are no better.
+- init_noise_std 0.3: a policy trained for the paper's budget has an exploration std far below
+  PPO's initial 0.8, which 50 CPU iterations do not reach, so the original starts there. At std
+  0.8 the RM sees noise only (r_HF is nearly flat in the noise level there) and the fine-tune
+  changes nothing.
+- alpha 2 with c = 1 (`adaptive_c=False`): with the paper's alpha 0.2 and c = |mean r_task|
+  (~0.04 per step here) the RM term is ~0.008 per step and needs the paper's 5000 iterations;
+  this test checks the direction the RM reward moves the policy in 100.
+- The gains are small because sampled jerk is mostly the exploration noise (state-independent
+  std 0.3), and Adam at the adaptive lr (~1e-4 per step, the KL budget goes to the mean network)
+  moves log-std by ~1e-2 in 2000 steps. The RM score rises much faster than jerk falls: part of
+  what the policy learns is what the synthetic RM likes besides smoothness.
 """
 
 from __future__ import annotations
@@ -89,7 +84,7 @@ pytestmark = [
 
 TASK = "HandOver"
 SEED = 0
-# ---- budgets (about 120 s on 2 shared CPU cores) ----
+# ---- budgets: tiny, since the claims are about the direction the policies move ----
 RM_PAIRS, RM_STEPS, RM_BATCH = 400, 150, 1024
 """RM: 400 synthetic labelled pairs (two hands), 150 Adam steps of 1024 window pairs."""
 NUM_ENVS = 64
@@ -198,13 +193,13 @@ def test_rm_finetune_lowers_joint_jerk_on_handover(tmp_path: Path) -> None:
     r_hf = [m["r_hf"] for m in finetuned["rm"].metrics]
     assert all(np.isfinite(r_hf)) and np.mean(r_hf[-20:]) > np.mean(r_hf[:20])
     assert "r_hf" not in finetuned["task"].metrics[0]
-    assert np.mean(shaped[-20:]) > np.mean(shaped[:20]) + 0.05  # seen when written: +0.20 to +0.36
+    assert np.mean(shaped[-20:]) > np.mean(shaped[:20]) + 0.05  # seeds 0-3: +0.20 to +0.36
     # Same budget, same seed, same start: the RM fine-tune is clearly less jerky than task-only PPO.
-    assert sampled["rm"] < 0.98 * sampled["task"]  # seen: 0.94-0.96 (seeds 0-3)
+    assert sampled["rm"] < 0.98 * sampled["task"]  # 0.94-0.97 on seeds 0-3
     # Without the task term pulling the other way, the RM alone takes the policy below where it started.
     assert np.mean([m["log_ratio"] for m in finetuned["kl_ablation"].metrics[-20:]]) > 0  # it moved
-    assert sampled["kl_ablation"] < sampled["original"]  # seen: 0.983-0.996 of it (seeds 0-3)
+    assert sampled["kl_ablation"] < sampled["original"]  # 0.983-0.996 of it on seeds 0-3
 
     # The reward-engineering baseline penalises effort, with torques from the actuators, and gets less of it.
     assert finetuned["reward_engineering"].metrics[-1]["penalty"] > 0
-    assert effort["reward_engineering"] < 0.95 * effort["task"]  # seen: 0.81 / 0.89 (seeds 0 / 1)
+    assert effort["reward_engineering"] < 0.95 * effort["task"]  # 0.81-0.94 on seeds 0-2
