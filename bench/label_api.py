@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import random
@@ -36,7 +37,6 @@ from pathlib import Path
 import httpx
 import numpy as np
 from sqlalchemy import create_engine, text
-from sqlalchemy.engine import make_url
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -44,6 +44,7 @@ sys.path.insert(0, str(ROOT))
 from bench.lib.seeding import PASSWORD, seed  # noqa: E402
 from dexprefs import services  # noqa: E402
 from server.migrate import upgrade  # noqa: E402
+from server.repositories.databases import scratch_postgres_database  # noqa: E402
 from server.security import create_access_token  # noqa: E402
 
 SECRET = "bench-" + "k" * 40
@@ -179,45 +180,32 @@ def run_baseline(clients: int, seconds: float, workers: int, rate: float) -> tup
 
 
 def run_one(kind: str, clients: int, seconds: float, workers: int, rate: float) -> tuple[Load, Load]:
-    tmp = Path(tempfile.mkdtemp(prefix=f"bench-label-{kind}-"))
-    if kind == "sqlite":
-        url = f"sqlite:///{tmp / 'bench.sqlite'}"
-        drop = None
-    else:
-        admin_url = make_url(PG_ADMIN_URL)
-        name = f"bench_{uuid.uuid4().hex[:8]}"
-        admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
-        with admin.connect() as connection:
-            connection.execute(text(f'CREATE DATABASE "{name}"'))
-        url = admin_url.set(database=name).render_as_string(hide_password=False)
-
-        def drop() -> None:
-            with admin.connect() as connection:
-                connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-            admin.dispose()
-
-    upgrade(url)
-    seeded = seed(url, labelers=clients, pairs=int(4000 * seconds) + int(rate * seconds) + 5000)
-    engine = create_engine(url)
-    with engine.connect() as connection:
-        ids = dict(connection.execute(text("SELECT username, id FROM user_account")).all())
-    engine.dispose()
-    tokens = [create_access_token(ids[n], SECRET, 60)[0] for n in seeded.labeler_names]
-    env = os.environ | {
-        "DEXPREFS_DATABASE_URL": url,
-        "DEXPREFS_BROKER_URL": "memory://",
-        "DEXPREFS_ARTIFACTS_DIR": str(tmp / "artifacts"),
-        "DEXPREFS_SECRET_KEY": SECRET,
-        "DEXPREFS_ENVIRONMENT": "test",
-    }
-    server, base = serve(services.API_APP, env, workers, factory=True)
-    try:
-        saturated, paced = asyncio.run(load(base, tokens, seconds, rate, seeded.labeler_names[0]))
-    finally:
-        services.stop(server, grace=20)
-        if drop:
-            drop()
-        shutil.rmtree(tmp, ignore_errors=True)
+    with contextlib.ExitStack() as cleanup:
+        tmp = Path(tempfile.mkdtemp(prefix=f"bench-label-{kind}-"))
+        cleanup.callback(shutil.rmtree, tmp, ignore_errors=True)
+        if kind == "sqlite":
+            url = f"sqlite:///{tmp / 'bench.sqlite'}"
+        else:
+            url = cleanup.enter_context(scratch_postgres_database(PG_ADMIN_URL, "bench"))
+        upgrade(url)
+        seeded = seed(url, labelers=clients, pairs=int(4000 * seconds) + int(rate * seconds) + 5000)
+        engine = create_engine(url)
+        with engine.connect() as connection:
+            ids = dict(connection.execute(text("SELECT username, id FROM user_account")).all())
+        engine.dispose()
+        tokens = [create_access_token(ids[n], SECRET, 60)[0] for n in seeded.labeler_names]
+        env = os.environ | {
+            "DEXPREFS_DATABASE_URL": url,
+            "DEXPREFS_BROKER_URL": "memory://",
+            "DEXPREFS_ARTIFACTS_DIR": str(tmp / "artifacts"),
+            "DEXPREFS_SECRET_KEY": SECRET,
+            "DEXPREFS_ENVIRONMENT": "test",
+        }
+        server, base = serve(services.API_APP, env, workers, factory=True)
+        try:
+            saturated, paced = asyncio.run(load(base, tokens, seconds, rate, seeded.labeler_names[0]))
+        finally:
+            services.stop(server, grace=20)
     print(f"{kind:10s} clients={clients} workers={workers}: saturated {saturated.line()}", flush=True)
     print(f"{'':10s} paced at {rate:g} labels/s: {paced.line()}", flush=True)
     return saturated, paced

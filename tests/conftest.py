@@ -23,7 +23,6 @@ import av
 import numpy as np
 import pytest
 from sqlalchemy import create_engine, text
-from sqlalchemy.engine import make_url
 
 from dexprefs import services
 from dexprefs.services import free_port
@@ -89,17 +88,11 @@ def _migrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     from server.migrate import upgrade
 
     if PG_URL:
-        admin_url = make_url(PG_URL)
-        name = f"dexprefs_test_{uuid.uuid4().hex[:10]}"
-        admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
-        with admin.connect() as connection:
-            connection.execute(text(f'CREATE DATABASE "{name}"'))
-        url = admin_url.set(database=name).render_as_string(hide_password=False)
-        upgrade(url)
-        yield url
-        with admin.connect() as connection:
-            connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
+        from server.repositories.databases import scratch_postgres_database
+
+        with scratch_postgres_database(PG_URL, "dexprefs_test") as url:
+            upgrade(url)
+            yield url
     else:
         template = tmp_path_factory.mktemp("db") / "template.sqlite"
         upgrade(f"sqlite:///{template}")
