@@ -298,6 +298,7 @@ def test_the_competent_originals_config_is_a_valid_iteration():
     body = IterationCreate.model_validate(json.loads(path.read_text()))
     ppo = config_for_task(body.tasks[0], **body.ppo, seed=0)
     assert (ppo.variant, ppo.adaptive_lr, body.seeds_per_task) == ("diversity", False, 3)
+    assert (ppo.final_noise_std, ppo.success_bonus, ppo.keep_success_threshold) == (0.1, 1.0, 0.8)
     assert (
         ppo.total_iterations * ppo.batch_size
         >= body.ppo["env_steps"]
@@ -359,3 +360,25 @@ def test_disagreement_selection_needs_a_parent_that_trained_an_ensemble(client, 
     assert detail["config"]["pair_selection"] == "disagreement" and detail["config"]["uniform_share"] == 0.25
     bad_share = client.post("/api/v1/iterations", headers=admin.headers, json=asked | {"uniform_share": 1.5})
     assert bad_share.status_code == 422 and "uniform_share" in bad_share.json()["detail"]
+
+
+def test_the_study_config_is_a_valid_simulation_whose_fine_tuning_keeps_the_final_std():
+    from pathlib import Path
+
+    from dexprefs.simulate import SimulationConfig
+    from server.schemas.iterations import IterationCreate
+    from worker.orchestrator import finetune_ppo_config
+    from worker.training.ppo.config import config_for_task
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "results" / "study.json"
+    study = SimulationConfig.load(path)
+    body = IterationCreate.model_validate(study.iteration)
+    originals = config_for_task(body.tasks[0], **body.ppo, seed=0)
+    assert (originals.variant, originals.final_noise_std, originals.success_bonus) == ("diversity", 0.1, 1.0)
+    merged = finetune_ppo_config(body.ppo, body.finetune_ppo)
+    assert "env_steps" in merged and merged["env_steps"] == body.finetune_ppo["env_steps"]
+    finetune = config_for_task(body.tasks[0], **merged, seed=0)
+    # A schedule restarts at init_noise_std: the fine-tune must start where the originals ended.
+    assert finetune.init_noise_std == finetune.final_noise_std == originals.final_noise_std
+    assert finetune.total_iterations < originals.total_iterations and study.iterations == 4
+    assert len(study.teachers) == 2 and body.finetune == {"alpha": 0.2}
