@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import threading
+import weakref
 from collections.abc import Callable
 from typing import Any, TypeAlias
 
@@ -23,6 +24,16 @@ from sim.cameras import CameraPreset, FittedCamera, RenderConfig, fit_camera
 from sim.gl import GLBackend, context_class, select_backend
 
 __all__ = ["Renderer", "reference_scene", "render_frames"]
+
+_bound = threading.local()
+"""``_bound.renderer``: a weak reference to the Renderer whose GL context is current on this
+thread. Several renderers may live on one thread (one per Gymnasium env of a vector of them); each
+binds its own context before it draws, else it would draw into whichever was made current last."""
+
+
+def _is_bound(renderer: Renderer) -> bool:
+    ref = getattr(_bound, "renderer", None)
+    return ref is not None and ref() is renderer
 
 
 def reference_scene() -> mujoco.MjModel:
@@ -89,6 +100,7 @@ class Renderer:
         self._thread = threading.get_ident()
         self._gl = context_class(self.backend)(m.vis.global_.offwidth, m.vis.global_.offheight)
         self._gl.make_current()
+        _bound.renderer = weakref.ref(self)
         self._con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self._scene = mujoco.MjvScene(m, maxgeom=max_geom)
@@ -162,6 +174,10 @@ class Renderer:
                     "create one Renderer per thread"
                 ) from exc
             self._thread = threading.get_ident()
+            _bound.renderer = weakref.ref(self)
+        elif not _is_bound(self):
+            self._gl.make_current()
+            _bound.renderer = weakref.ref(self)
 
     def _draw(self, data: mujoco.MjData, frame: int | None, total: int | None) -> None:
         if self._con is None:
@@ -300,6 +316,7 @@ class Renderer:
         if self._con is not None:
             with contextlib.suppress(Exception):
                 self._gl.make_current()
+            _bound.renderer = None  # this context was made current to be freed; no renderer is bound
             self._con.free()
             self._con = None
         if self._gl is not None:

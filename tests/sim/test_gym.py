@@ -46,3 +46,56 @@ def test_vector_env_autoresets_in_the_same_step() -> None:
         assert not np.array_equal(obs, infos["final_obs"])
     finally:
         envs.close()
+
+
+@pytest.mark.parametrize("task", ["HandOver", "CatchUnderarm"])
+def test_rgb_array_frames_follow_the_state_through_the_task_camera(task: str) -> None:
+    env = gym.make(sim.gym_id(task), render_mode="rgb_array", width=160, height=120)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env.unwrapped)  # with the render check this time
+        assert not [str(w.message) for w in caught if "gymnasium" in w.filename]
+        env.reset(seed=5)
+        first = env.render()
+        assert first.shape == (120, 160, 3) and first.dtype == np.uint8
+        assert first.std() > 10, "a real scene, not a blank frame"
+        np.testing.assert_array_equal(env.render(), first)  # same state, same frame
+        for _ in range(20):
+            env.step(env.action_space.sample())
+        moved = env.render()
+        assert np.abs(moved.astype(int) - first.astype(int)).mean() > 0.5, "the frame follows the state"
+    finally:
+        env.close()
+
+
+def test_render_without_a_render_mode_warns_and_returns_none_and_a_bad_mode_is_refused() -> None:
+    env = gym.make(sim.gym_id("HandOver"))
+    try:
+        env.reset(seed=0)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert env.unwrapped.render() is None
+        assert any("render_mode" in str(w.message) for w in caught)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="render_mode"):
+        sim.gym_env.DexPrefsEnv("HandOver", render_mode="human")
+
+
+def test_the_vector_env_renders_one_frame_per_env() -> None:
+    envs = gym.make_vec(
+        sim.gym_id("HandOver"),
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        render_mode="rgb_array",
+        width=96,
+        height=64,
+    )
+    try:
+        envs.reset(seed=2)
+        frames = envs.render()
+        assert len(frames) == 2 and all(f.shape == (64, 96, 3) for f in frames)
+        assert not np.array_equal(frames[0], frames[1]), "two envs start from different random poses"
+    finally:
+        envs.close()

@@ -90,6 +90,19 @@ def test_non_blank_frame(scene: mujoco.MjModel) -> None:
     assert len(np.unique(bg.reshape(-1, 3), axis=0)) < len(np.unique(img.reshape(-1, 3), axis=0))
 
 
+def test_renderers_sharing_a_thread_each_draw_their_own_frame(scene: mujoco.MjModel) -> None:
+    """Each renderer binds its own GL context before drawing: with another renderer made (and one
+    closed) on the same thread in between, a frame is pixel-equal to the one drawn alone."""
+    pose = rest_pose(scene)
+    with Renderer(scene, SMALL) as first:
+        alone = first.render_qpos(pose)
+        with Renderer(scene, RenderConfig(width=160, height=120)) as second:
+            small = second.render_qpos(pose)
+            np.testing.assert_array_equal(first.render_qpos(pose), alone)
+            np.testing.assert_array_equal(second.render_qpos(pose), small)
+        np.testing.assert_array_equal(first.render_qpos(pose), alone)  # after the other one is freed
+
+
 def test_fitted_camera_keeps_moving_geoms_in_view(scene: mujoco.MjModel) -> None:
     geoms = moving_geoms(scene)
     names = {mujoco.mj_id2name(scene, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in geoms}
