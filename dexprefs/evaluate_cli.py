@@ -1,8 +1,8 @@
 """``dexprefs evaluate``: score saved PPO checkpoints again on more, fresh episodes.
 
 A run's checkpoint evaluations (`eval.json`, 64 episodes during `dexprefs train`) reuse the same
-episodes at every checkpoint (seed: the run's seed + 104729), and picking the best of 30 of them favours a lucky one. This
-command re-evaluates a checkpoint, or the best checkpoints of a run by their recorded evaluation,
+episodes at every checkpoint (seed: the run's seed + 104729), and picking the best of 30 of them
+favours a lucky one. This command re-evaluates a checkpoint, or the best checkpoints of a run by their recorded evaluation,
 on a separate seed and as many episodes as asked, and prints each success rate with its 95 %
 Wilson interval. It writes nothing into the run.
 """
@@ -15,10 +15,9 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-console = Console(stderr=True)
+from dexprefs.cli_support import console, fail
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -29,11 +28,6 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def _fail(message: str) -> typer.Exit:
-    console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
-    return typer.Exit(2)
 
 
 def checkpoints_to_evaluate(path: Path, best: int) -> list[Path]:
@@ -73,11 +67,11 @@ def evaluate(
     from worker.training.ppo.collect import evaluate_policy
 
     if not path.exists():
-        raise _fail(f"PATH: {path} does not exist")
+        raise fail(f"PATH: {path} does not exist", code=2)
     try:
         chosen = checkpoints_to_evaluate(path, best)
     except ValueError as exc:
-        raise _fail(f"PATH: {exc}") from None
+        raise fail(f"PATH: {exc}", code=2) from None
     torch.set_num_threads(1)
     rows: list[dict[str, Any]] = []
     columns = (TextColumn("[bold]evaluate"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
