@@ -24,10 +24,15 @@ from tests.server.conftest import postgresql_only
 LABELERS = 50
 PAIRS = 60
 LABELS_PER_PAIR = 3
+# uvicorn closes a connection that idled for 5 s, httpx's own expiry; a request sent on one
+# that the server is closing at that moment fails with "Server disconnected", so the clients
+# here never reuse a connection that idled for more than a second.
+KEEPALIVE_EXPIRY_S = 1.0
 
 
 async def _labeler(base: str, username: str, password: str, log: list[tuple[int, str, float, float]]) -> int:
-    async with httpx.AsyncClient(base_url=base, timeout=60) as http:
+    limits = httpx.Limits(keepalive_expiry=KEEPALIVE_EXPIRY_S)
+    async with httpx.AsyncClient(base_url=base, timeout=60, limits=limits) as http:
         token = (
             await http.post("/api/v1/auth/token", data={"username": username, "password": password})
         ).json()
@@ -116,7 +121,7 @@ def test_a_crowd_larger_than_the_connection_pool_queues_instead_of_failing(
         return [(await http.get("/api/v1/pairs/next", headers=headers)).status_code for _ in range(10)]
 
     async def crowd() -> list[int]:
-        limits = httpx.Limits(max_connections=150)
+        limits = httpx.Limits(max_connections=150, keepalive_expiry=KEEPALIVE_EXPIRY_S)
         async with httpx.AsyncClient(base_url=live_server.url, timeout=60, limits=limits) as http:
             loops = [reload_page(http, labeler.headers) for labeler in labelers for _ in range(15)]
             return [code for codes in await asyncio.gather(*loops) for code in codes]
