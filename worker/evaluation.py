@@ -29,13 +29,13 @@ import numpy as np
 
 from server.artifacts import ArtifactStore
 from server.db.base import utcnow
-from server.db.models import BatchPurpose, PolicyKind
+from server.db.models import FINETUNED_KINDS, BatchPurpose, PolicyKind
 from server.db.session import Database
 from server.repositories import iterations as repo
 
 EVALUATE = "iteration.evaluate"
 Progress = Callable[[int, int], None]
-KINDS = (PolicyKind.original.value, PolicyKind.rm_finetuned.value)
+KINDS = tuple(kind.value for kind in PolicyKind)
 
 
 @dataclass(frozen=True)
@@ -77,7 +77,7 @@ def _members(session: Any, iteration_id: int) -> list[_Member]:
     own = repo.policies_of(session, iteration_id)
     policies = {p.id: p for p in own}
     for policy in own:
-        if policy.kind == PolicyKind.rm_finetuned:
+        if policy.kind in FINETUNED_KINDS:
             root = repo.root_original(session, policy)
             policies.setdefault(root.id, root)
     return [

@@ -1,7 +1,9 @@
 """The policies an iteration trains, created when it starts (docs/iterations.md).
 
 Iteration 1 trains tasks x seeds from scratch; a later one fine-tunes one child per parent policy
-with the parent iteration's reward model, under the iteration's ``finetune_ppo`` settings.
+under the iteration's ``finetune_ppo`` settings and ``finetune`` reward, with the RM its config
+names (``reward_model_id``) or else the parent iteration's. The child's kind follows the reward
+(``FINETUNE_VARIANT_KIND``): a task-only or reward-engineering arm needs no RM.
 """
 
 from __future__ import annotations
@@ -9,11 +11,17 @@ from __future__ import annotations
 from typing import Any
 
 from server.db.base import utcnow
-from server.db.models import Policy, PolicyKind, RewardModelStatus
+from server.db.models import FINETUNE_VARIANT_KIND, RM_VARIANTS, Policy, PolicyKind, RewardModelStatus
 from server.repositories import iterations as repo
 from worker.iteration_jobs import IterationFailed, Step
 
 BUDGET_KEYS = ("env_steps", "total_iterations")
+NAME_SUFFIX = {
+    PolicyKind.rm_finetuned: "rm",
+    PolicyKind.kl_ablation: "kl",
+    PolicyKind.re_baseline: "re",
+    PolicyKind.task_finetuned: "task",
+}
 
 
 def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> dict[str, Any]:
@@ -27,9 +35,10 @@ def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> di
 
 
 def create_policies(step: Step) -> None:
-    """Iteration 1: tasks x seeds from scratch. Later: one rm_finetuned child per parent policy,
+    """Iteration 1: tasks x seeds from scratch. Later: one fine-tuned child per parent policy,
     starting from the checkpoint the parent iteration selected for the parent (see
-    `worker.policies.finetune_start`), rewarded by the parent iteration's RM."""
+    `worker.policies.finetune_start`), of the kind its ``finetune.variant`` makes, rewarded by
+    :func:`server.repositories.iterations.finetuning_reward_model` (required by the RM variants)."""
     import sim
 
     iteration, config = step.iteration, step.config
@@ -52,9 +61,18 @@ def create_policies(step: Step) -> None:
                     )
                 )
         return
-    reward_model = repo.reward_model_of(step.session, iteration.parent_id)
-    if reward_model is None or reward_model.status != RewardModelStatus.ready:
-        raise IterationFailed(f"parent iteration {iteration.parent_id} has no ready reward model")
+    finetune = dict(config.get("finetune", {}))
+    variant = str(finetune.get("variant", "rm"))
+    kind = FINETUNE_VARIANT_KIND[variant]
+    reward_model = repo.finetuning_reward_model(step.session, iteration)
+    ready = reward_model is not None and reward_model.status == RewardModelStatus.ready
+    if variant in RM_VARIANTS and not ready:
+        source = (
+            f"reward model {config['reward_model_id']}"
+            if config.get("reward_model_id") is not None
+            else f"parent iteration {iteration.parent_id}"
+        )
+        raise IterationFailed(f"{source} has no ready reward model for finetune.variant {variant}")
     parents = [p for p in repo.policies_of(step.session, iteration.parent_id) if p.task in config["tasks"]]
     missing = sorted(set(config["tasks"]) - {p.task for p in parents})
     if missing:
@@ -67,13 +85,14 @@ def create_policies(step: Step) -> None:
                 iteration_id=iteration.id,
                 task=parent.task,
                 seed=parent.seed,
-                kind=PolicyKind.rm_finetuned,
-                name=f"{parent.task}-it{iteration.index}-s{parent.seed}-rm",
+                kind=kind,
+                name=f"{parent.task}-it{iteration.index}-s{parent.seed}-{NAME_SUFFIX[kind]}",
                 parent_id=parent.id,
                 config={
                     **finetune_ppo_config(ppo, config.get("finetune_ppo", {})),
-                    "reward_model_id": reward_model.id,
-                    "finetune": dict(config.get("finetune", {})),
+                    # Recorded for every variant: the RM that judges the policy's trajectories.
+                    "reward_model_id": reward_model.id if reward_model is not None and ready else None,
+                    "finetune": finetune,
                 },
                 created_at=utcnow(),
             )

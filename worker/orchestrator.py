@@ -10,7 +10,8 @@ creates nothing twice.
 Phases: ``training_policies`` (Alg. 1: one policy after the other within a task, tasks side by
 side) -> ``collecting`` (the last kept checkpoint of each policy, else its best evaluated one,
 else its last, recorded) -> ``rendering`` -> ``labeling`` (a train batch of cross-policy pairs of the same task)
--> ``training_rm`` -> ``done``.
+-> ``training_rm`` -> ``done``. An iteration with ``train_rm`` false (a baseline arm) passes
+through ``labeling`` and ``training_rm`` with nothing to do.
 
 The phases' helpers live by job: job kinds, arguments, creation and retries in
 ``worker.iteration_jobs``; the policies an iteration trains in ``worker.iteration_policies``; the
@@ -127,6 +128,8 @@ def _rendering(step: Step) -> bool:
 
 def _labeling(step: Step) -> bool:
     iteration = step.iteration
+    if not step.config.get("train_rm", True):
+        return True  # a baseline arm: no train batch
     batch = repo.train_batch_of(step.session, iteration.id)
     if batch is None and scored_selection(step.session, iteration) is not None:
         # Scoring the candidates needs the RM (torch): a job of its own makes the batch.
@@ -156,6 +159,8 @@ def _labeling(step: Step) -> bool:
 
 def _training_rm(step: Step) -> bool:
     iteration = step.iteration
+    if not step.config.get("train_rm", True):
+        return True  # a baseline arm: fine-tuned with a named RM or the parent's, none of its own
     row = repo.reward_model_of(step.session, iteration.id)
     if row is None:
         parent = repo.reward_model_of(step.session, iteration.parent_id) if iteration.parent_id else None

@@ -57,8 +57,8 @@ def heldout_accuracy(
 
 
 def preference_of(labels: list[dict[str, Any]], batch: ExportedBatch, labeler: str | None) -> dict[str, Any]:
-    """Fractions of eval labels (of one labeler, or all) preferring the fine-tuned trajectory, the
-    original, or neither."""
+    """Fractions of eval labels (of one labeler, or all) preferring the fine-tuned trajectory
+    (``policy_rm``, whatever the fine-tuning reward), the original, or neither."""
     counts = {"policy_rm": 0, "original": 0, "not_sure": 0}
     for label in labels:
         if labeler is not None and label["labeler"] != labeler:
@@ -68,7 +68,7 @@ def preference_of(labels: list[dict[str, Any]], batch: ExportedBatch, labeler: s
             counts["not_sure"] += 1
             continue
         kind = batch.policies[batch.trajectories[preferred]["policy_id"]]["kind"]
-        counts["policy_rm" if kind == "rm_finetuned" else "original"] += 1
+        counts["original" if kind == "original" else "policy_rm"] += 1
     n = sum(counts.values())
     return {"labels": n, **{k: (v / n if n else None) for k, v in counts.items()}}
 

@@ -59,12 +59,38 @@ class BatchPurpose(enum.StrEnum):
 
 
 class PolicyKind(enum.StrEnum):
+    """What made a policy: trained from scratch, uploaded, or fine-tuned from a parent under one of
+    the fine-tuning rewards (``worker.training.finetune``'s variants, one kind each)."""
+
     original = "original"
     rm_finetuned = "rm_finetuned"
+    """Fine-tuned with the paper's objective, ``r_task + alpha * c * r_HF`` (variant ``rm``)."""
     re_baseline = "re_baseline"
+    """Fine-tuned with the actuator-effort penalty (variant ``reward_engineering``)."""
     kl_ablation = "kl_ablation"
+    """Fine-tuned with the RM-only ablation ``r_HF - beta * KL`` (variant ``kl_ablation``)."""
     external = "external"
     """Trajectories uploaded from a researcher's own simulator or a scripted demo."""
+    task_finetuned = "task_finetuned"
+    """Fine-tuned with the task reward alone (variant ``task``): training longer, without the RM."""
+
+
+FINETUNED_KINDS = frozenset(
+    {PolicyKind.rm_finetuned, PolicyKind.re_baseline, PolicyKind.kl_ablation, PolicyKind.task_finetuned}
+)
+"""The kinds of policies fine-tuned from a parent policy: each is compared with its original."""
+
+FINETUNE_VARIANT_KIND = {
+    "rm": PolicyKind.rm_finetuned,
+    "kl_ablation": PolicyKind.kl_ablation,
+    "reward_engineering": PolicyKind.re_baseline,
+    "task": PolicyKind.task_finetuned,
+}
+"""The kind of a policy fine-tuned under each ``FinetuneRewardConfig.variant`` (a test keeps the
+names equal to the worker's)."""
+
+RM_VARIANTS = frozenset({"rm", "kl_ablation"})
+"""The fine-tuning variants whose reward reads an RM."""
 
 
 class VideoStatus(enum.StrEnum):

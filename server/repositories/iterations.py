@@ -47,12 +47,12 @@ def running_ids(session: Session) -> list[int]:
 
 
 def latest_done(session: Session) -> Iteration | None:
-    return session.scalars(
-        select(Iteration)
-        .where(Iteration.status == IterationStatus.done)
-        .order_by(Iteration.id.desc())
-        .limit(1)
-    ).first()
+    """The latest done iteration that trained a reward model: a baseline arm (``train_rm`` false)
+    is continued only when named as a parent."""
+    done = session.scalars(
+        select(Iteration).where(Iteration.status == IterationStatus.done).order_by(Iteration.id.desc())
+    )
+    return next((it for it in done if it.config.get("train_rm", True)), None)
 
 
 def next_index(session: Session) -> int:
@@ -169,16 +169,28 @@ def selected_checkpoint_id(session: Session, policy: Policy) -> int | None:
     return (kept or own)[-1].id if own else None
 
 
+def reward_model_by_id(session: Session, reward_model_id: int) -> RewardModel | None:
+    return session.get(RewardModel, reward_model_id)
+
+
+def finetuning_reward_model(session: Session, iteration: Iteration) -> RewardModel | None:
+    """The RM that fine-tunes an iteration's policies: its config's ``reward_model_id``, else its
+    parent iteration's RM (None for an iteration without either); any status."""
+    named = iteration.config.get("reward_model_id")
+    if named is not None:
+        return reward_model_by_id(session, int(named))
+    return reward_model_of(session, iteration.parent_id) if iteration.parent_id is not None else None
+
+
 def ready_reward_model(session: Session, iteration: Iteration) -> RewardModel | None:
-    """The RM that judges an iteration's trajectories: its own when ready, else its parent
-    iteration's ready RM (the one that fine-tuned its policies)."""
+    """The RM that judges an iteration's trajectories: its own when ready, else the ready RM that
+    fine-tuned its policies (:func:`finetuning_reward_model`)."""
     own = reward_model_of(session, iteration.id)
     if own is not None and own.status == RewardModelStatus.ready:
         return own
-    if iteration.parent_id is not None:
-        parent = reward_model_of(session, iteration.parent_id)
-        if parent is not None and parent.status == RewardModelStatus.ready:
-            return parent
+    finetuning = finetuning_reward_model(session, iteration)
+    if finetuning is not None and finetuning.status == RewardModelStatus.ready:
+        return finetuning
     return None
 
 

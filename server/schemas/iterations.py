@@ -120,7 +120,16 @@ class IterationCreate(BaseModel):
     rm: dict[str, Any] = Field(default_factory=dict)
     """RMTrainConfig of the iteration's reward model (plus ``ensemble_size``)."""
     parent_id: RowId | None = None
-    """The iteration to continue; the latest done iteration when left out."""
+    """The iteration to continue; when left out, the latest done iteration that trained a reward
+    model (``train_rm``)."""
+    reward_model_id: RowId | None = None
+    """The ready RM whose reward fine-tunes this iteration's policies, instead of the parent
+    iteration's; it also judges their trajectories when the iteration trains none of its own."""
+    train_rm: StrictBool = True
+    """False: the iteration fine-tunes, collects and renders, then is done, with no train batch and
+    no RM of its own; it is evaluated like any other. A baseline arm that spends no train labels
+    (task-only fine-tuning, the RM-only ablation or reward engineering beside the main chain, with
+    the main chain's RM as ``reward_model_id``)."""
     from_scratch: StrictBool = False
     """Train new policies from scratch even when a done iteration exists."""
     max_attempts: int = Field(default=3, ge=1, le=20)

@@ -122,7 +122,8 @@ class ReportEvaluation(BaseModel):
 
 
 class PreferenceShares(BaseModel):
-    """Shares of eval labels: Policy+RM preferred / Original preferred / Not Sure."""
+    """Shares of eval labels: the fine-tuned policy preferred (``policy_rm``: Policy+RM, or in a
+    baseline arm its fine-tuned policy) / Original preferred / Not Sure."""
 
     policy_rm: float | None
     original: float | None

@@ -14,6 +14,8 @@ from sqlalchemy.orm import Session
 from server.config import Settings
 from server.db.base import utcnow
 from server.db.models import (
+    FINETUNED_KINDS,
+    RM_VARIANTS,
     BatchPurpose,
     Iteration,
     IterationStatus,
@@ -21,6 +23,7 @@ from server.db.models import (
     JobStatus,
     Policy,
     PolicyKind,
+    RewardModelStatus,
     VideoStatus,
 )
 from server.db.session import begin_write
@@ -86,12 +89,13 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
                 "(send from_scratch: true to train new ones)"
             )
         parent_members = int((parent.config.get("rm") or {}).get("ensemble_size", 1))
-        if body.pair_selection == "disagreement" and parent_members < 2:
+        if body.train_rm and body.pair_selection == "disagreement" and parent_members < 2:
             raise Invalid(
                 f"pair_selection: disagreement needs the parent's RM to be an ensemble, and iteration "
                 f"{parent.id} trains {parent_members} RM (rm.ensemble_size); use entropy, or a parent "
                 "with rm.ensemble_size >= 2"
             )
+    _check_finetuning_reward_model(session, body, parent)
     config = body.model_dump(exclude={"parent_id", "from_scratch"})
     iteration = Iteration(
         index=parent.index + 1 if parent is not None else repo.next_index(session),
@@ -106,6 +110,35 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
     enqueue_after_commit(session, settings, ADVANCE_TASK, iteration.id)
     session.commit()
     return iteration
+
+
+def _check_finetuning_reward_model(session: Session, body: IterationCreate, parent: Iteration | None) -> None:
+    """Refuse, naming the field, an arm without a parent, a named RM that is missing or not ready,
+    and an RM objective whose parent trained no RM when none is named."""
+    if parent is None:
+        if not body.train_rm:
+            raise Invalid(
+                "train_rm: false needs a parent iteration to fine-tune; an iteration that trains "
+                "originals makes the first train batch"
+            )
+        if body.reward_model_id is not None:
+            raise Invalid(
+                "reward_model_id: an iteration without a parent trains originals and fine-tunes nothing"
+            )
+        return
+    if body.reward_model_id is not None:
+        named = repo.reward_model_by_id(session, body.reward_model_id)
+        if named is None:
+            raise Invalid(f"reward_model_id: reward model {body.reward_model_id} does not exist")
+        if named.status != RewardModelStatus.ready:
+            raise Invalid(f"reward_model_id: reward model {named.id} is {named.status}, not ready")
+        return
+    variant = str(body.finetune.get("variant", "rm"))
+    if variant in RM_VARIANTS and not parent.config.get("train_rm", True):
+        raise Invalid(
+            f"reward_model_id: iteration {parent.id} trained no reward model (train_rm false), and "
+            f"finetune.variant {variant} needs one: name the RM that fine-tunes this iteration"
+        )
 
 
 def _get(session: Session, iteration_id: int, *, for_update: bool = False) -> Iteration:
@@ -131,12 +164,15 @@ def progress(session: Session, iteration: Iteration, jobs: list[Job]) -> list[Ph
     else:
         labels_in = 0
         labels_wanted = int(config.get("pairs_per_batch", 0)) * int(config.get("labels_per_pair", 1))
+    trains_rm = bool(config.get("train_rm", True))
+    if not trains_rm:
+        labels_wanted = 0
     totals = {
         "training_policies": n_policies,
         "collecting": n_policies,
         "rendering": n_policies * int(config.get("rollouts_per_checkpoint", 5)),
         "labeling": labels_wanted,
-        "training_rm": 1,
+        "training_rm": 1 if trains_rm else 0,
         "done": 0,
     }
     render_jobs = sum(1 for job in jobs if job.kind == PHASE_JOB_KIND["rendering"])
@@ -251,14 +287,14 @@ def evaluation_pairs(
 ) -> list[tuple[str, int, int]]:
     """Eval pairs ``(task, fine-tuned trajectory, original trajectory)`` of an iteration (docs/results.md).
 
-    Each rm_finetuned policy is paired with the ``original`` policy at the root of its parent
+    Each fine-tuned policy (``FINETUNED_KINDS``) is paired with the ``original`` policy at the root of its parent
     chain: its k-th collected trajectory (of its selected checkpoint) against the k-th of the
     ancestor (of the ancestor iteration's selected checkpoint), k the rollout index; a rollout
     whose video is not ready on either side is skipped, not shifted. Per task at most
     ``pairs_per_task``, taken rollout by rollout across the seeds (rollout 0 of every seed first).
     """
     finetuned = sorted(
-        (p for p in repo.policies_of(session, iteration.id) if p.kind == PolicyKind.rm_finetuned),
+        (p for p in repo.policies_of(session, iteration.id) if p.kind in FINETUNED_KINDS),
         key=lambda p: (p.seed, p.id),
     )
     per_task: dict[str, list[list[tuple[int, int] | None]]] = {}
@@ -294,7 +330,7 @@ def evaluation_pairs(
 
 
 def _finetuned_policies(session: Session, iteration_id: int) -> list[Policy]:
-    return [p for p in repo.policies_of(session, iteration_id) if p.kind == PolicyKind.rm_finetuned]
+    return [p for p in repo.policies_of(session, iteration_id) if p.kind in FINETUNED_KINDS]
 
 
 def evaluate(
@@ -304,7 +340,7 @@ def evaluate(
     body: EvaluateRequest | None = None,
     created_by_id: int | None = None,
 ) -> EvaluateAccepted:
-    """Create the iteration's eval batch (RM-fine-tuned vs original trajectories, for the labeling
+    """Create the iteration's eval batch (fine-tuned vs original trajectories, for the labeling
     page) and send the analysis job. Idempotent: a second call returns the same batch and job, and
     sends the job again when it failed, was cancelled or lost its worker (stale heartbeat)."""
     body = body or EvaluateRequest()
@@ -316,8 +352,8 @@ def evaluate(
         )
     if not _finetuned_policies(session, iteration.id):
         raise Conflict(
-            f"iteration {iteration_id} has no rm_finetuned policies: iteration {iteration.index} trained "
-            "originals only; evaluate an iteration that fine-tuned with an RM"
+            f"iteration {iteration_id} has no fine-tuned policies: iteration {iteration.index} trained "
+            "originals only; evaluate an iteration that fine-tuned them"
         )
     if iteration.phase not in EVALUABLE_PHASES:
         raise Conflict(

@@ -23,14 +23,23 @@ KIND_COLOURS = {
     "re_baseline": "#2b9348",
     "kl_ablation": "#b5179e",
     "external": "#6c757d",
+    "task_finetuned": "#8d6e63",
 }
-KIND_MARKERS = {"original": "o", "rm_finetuned": "s", "re_baseline": "^", "kl_ablation": "D", "external": "X"}
+KIND_MARKERS = {
+    "original": "o",
+    "rm_finetuned": "s",
+    "re_baseline": "^",
+    "kl_ablation": "D",
+    "external": "X",
+    "task_finetuned": "v",
+}
 KIND_NAMES = {
     "original": "original",
     "rm_finetuned": "Policy+RM (fine-tuned)",
     "re_baseline": "RE baseline",
     "kl_ablation": "KL ablation",
     "external": "external",
+    "task_finetuned": "task-only fine-tuning",
 }
 CURVE_ROWS: tuple[tuple[str, str], ...] = (
     ("task_reward", "task reward"),

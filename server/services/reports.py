@@ -5,7 +5,7 @@ The API process computes only counts here; what needs torch or sklearn (RM score
 t-SNE) is the worker's ``iteration.evaluate`` job (``worker/evaluation.py``), and stays null or
 empty until that job has run (``evaluation.analysed``).
 
-Which policies: the iteration's own, and for each of its rm_finetuned policies the ``original``
+Which policies: the iteration's own, and for each of its fine-tuned policies the ``original``
 policy at the root of its parent chain (the policy it is compared with). An iteration without
 fine-tuned policies (iteration 1) reports its originals alone.
 """
@@ -18,7 +18,15 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
-from server.db.models import BatchPurpose, Checkpoint, Iteration, Policy, PolicyKind, RewardModel
+from server.db.models import (
+    FINETUNED_KINDS,
+    BatchPurpose,
+    Checkpoint,
+    Iteration,
+    Policy,
+    PolicyKind,
+    RewardModel,
+)
 from server.repositories import iterations as repo
 from server.repositories import jobs as jobs_repo
 from server.schemas.reports import (
@@ -184,7 +192,7 @@ def iteration_report(session: Session, iteration_id: int) -> IterationReport:
         raise NotFound(f"iteration {iteration_id} does not exist")
     config = iteration.config or {}
     own = repo.policies_of(session, iteration.id)
-    finetuned = [p for p in own if p.kind == PolicyKind.rm_finetuned]
+    finetuned = [p for p in own if p.kind in FINETUNED_KINDS]
     if finetuned:
         originals = list(
             {root.id: root for root in (repo.root_original(session, p) for p in finetuned)}.values()

@@ -223,3 +223,59 @@ def test_a_status_outside_the_enums_stops_the_upgrade_and_changes_nothing(databa
             connection.execute(text("UPDATE reward_model SET status = 'training' WHERE id = 21"))
         engine.dispose()
         upgrade(database_url)  # the next test (one database per session on PostgreSQL) expects head
+
+
+def test_the_task_finetuned_kind_upgrades_a_0006_database_and_blocks_a_downgrade_that_would_lose_it(
+    database_url,
+):
+    """0007 widens policy.kind's CHECK constraint: a 0006 database's policies, and the checkpoints
+    that point at them (SQLite rebuilds the policy table), stay as they were; the new kind is
+    accepted and an unknown one still refused; going back to 0006 is refused, naming the count,
+    while a task_finetuned policy exists."""
+    import pytest
+    from sqlalchemy import text
+    from sqlalchemy.exc import IntegrityError
+
+    downgrade(database_url, "0006")
+    engine = create_engine(database_url)
+    with engine.begin() as connection:
+        _rows_at_0005(connection)  # the same rows are valid at 0006
+        connection.execute(
+            text(
+                "INSERT INTO policy (id, iteration_id, task, seed, kind, parent_id, config, created_at) "
+                "VALUES (34, 12, 'HandOver', 0, 'rm_finetuned', 32, '{}', CURRENT_TIMESTAMP)"
+            )
+        )
+        connection.execute(
+            text(
+                "INSERT INTO checkpoint (id, policy_id, step, path, kept, created_at) "
+                "VALUES (35, 34, 100, 'p/34/100', true, CURRENT_TIMESTAMP)"
+            )
+        )
+    engine.dispose()
+    upgrade(database_url)
+    engine = create_engine(database_url)
+    try:
+        with engine.connect() as connection:
+            policies = connection.execute(text("SELECT id, kind, parent_id FROM policy ORDER BY id")).all()
+            owner = connection.execute(text("SELECT policy_id FROM checkpoint WHERE id = 35")).scalar()
+        assert [tuple(p) for p in policies] == [
+            (32, "original", None),
+            (34, "rm_finetuned", 32),
+        ] and owner == 34
+        with engine.begin() as connection:
+            connection.execute(text("UPDATE policy SET kind = 'task_finetuned' WHERE id = 34"))
+        with pytest.raises(IntegrityError), engine.begin() as connection:
+            connection.execute(text("UPDATE policy SET kind = 'scripted' WHERE id = 34"))
+        engine.dispose()
+        with pytest.raises(RuntimeError, match=r"1 policy row\(s\) of kind 'task_finetuned'"):
+            downgrade(database_url, "0006")
+        with engine.connect() as connection:
+            assert connection.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0007"
+    finally:
+        with engine.begin() as connection:
+            connection.execute(text("DELETE FROM checkpoint WHERE id = 35"))
+            connection.execute(text("DELETE FROM policy WHERE id = 34"))
+        engine.dispose()
+    downgrade(database_url, "0006")
+    upgrade(database_url)  # the next test (one database per session on PostgreSQL) expects head

@@ -122,9 +122,7 @@ def test_evaluate_errors(client, admin, db, settings, make_user, sent):
     assert post_evaluate(client, admin, 999).status_code == 404
     first = post_evaluate(client, admin, loop.it1)
     assert first.status_code == 409
-    assert (
-        "trained originals only; evaluate an iteration that fine-tuned with an RM" in first.json()["detail"]
-    )
+    assert "trained originals only; evaluate an iteration that fine-tuned them" in first.json()["detail"]
     early = post_evaluate(client, admin, loop.it2)
     assert early.status_code == 409 and "has not rendered its trajectories yet" in early.json()["detail"]
     for needle, body in {
