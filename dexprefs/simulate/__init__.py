@@ -12,7 +12,12 @@ then read the report and the preference export. What it writes to the report fol
 - ``summary.json``: per iteration the labels, the RM's held-out accuracy against each teacher,
   each teacher's preference for Policy+RM vs Original, success rates, each criterion per policy
   set, wall-clock per phase; ``summary.md``: the same as tables;
-- ``preference.png``, ``criteria.png``, ``rm_accuracy.png``.
+- ``preference.png``, ``criteria.png``, ``rm_accuracy.png``;
+- with ``arms`` in the config, ``arms/<name>/iteration-<k>/`` for each baseline arm (from iteration
+  2 on: the arm's previous policies fine-tuned under its own reward with the RM that fine-tunes
+  the main iteration k, the same budget, no train labels), their records under ``arms`` in
+  ``summary.json`` and ``arm_comparisons``: the main chain's criterion minus the arm's, per
+  teacher, with standard errors.
 
 The RM's held-out accuracy against a teacher is measured on pairs it never saw labelled: every
 pair of same-task trajectories in the iteration's exported batches (train and eval) that is not
@@ -34,7 +39,7 @@ from dexprefs.simulate.measures import (
     preference_of,
     trajectory_rm_scores,
 )
-from dexprefs.simulate.report import summary_line, summary_markdown, write_plots
+from dexprefs.simulate.report import arm_comparisons, summary_line, summary_markdown, write_plots
 from dexprefs.simulate.run import AFTER_RENDERING, FINISHED, Simulation
 
 __all__ = [
@@ -43,6 +48,7 @@ __all__ = [
     "Api",
     "ExportedBatch",
     "Simulation",
+    "arm_comparisons",
     "SimulationConfig",
     "SimulationError",
     "criterion_by_policy",

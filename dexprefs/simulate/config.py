@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,6 +12,53 @@ from typing import Any
 
 class SimulationError(Exception):
     """The simulation cannot go on; the message is one readable line."""
+
+
+ARM_NAME = re.compile(r"^[a-z0-9][a-z0-9-]{0,39}$")
+ARM_KEYS = frozenset({"name", "finetune"})
+"""An arm changes the fine-tuning reward only: its budget (``finetune_ppo``), tasks, collection and
+evaluation are the main chain's, so that the comparison is at equal budget."""
+
+
+@dataclass(frozen=True)
+class Arm:
+    """A baseline beside the main chain: from iteration 2 on, one iteration per main iteration that
+    fine-tunes the arm's previous policies (the originals first) under ``finetune``, with the RM
+    that fine-tunes the main iteration, and trains no RM and spends no train labels."""
+
+    name: str
+    finetune: dict[str, Any]
+
+
+def _arms(path: Path, raw: object, iteration: dict[str, Any]) -> list[Arm]:
+    from pydantic import ValidationError
+
+    from server.schemas.iterations import IterationCreate
+
+    if not isinstance(raw, list) or not all(isinstance(a, dict) for a in raw):
+        raise SimulationError(f"{path}: 'arms' must be a list of objects with name and finetune")
+    arms: list[Arm] = []
+    for position, entry in enumerate(raw):
+        where = f"{path}: arms[{position}]"
+        unknown = sorted(set(entry) - ARM_KEYS)
+        if unknown:
+            raise SimulationError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: finetune, name")
+        name = entry.get("name")
+        if not isinstance(name, str) or not ARM_NAME.match(name):
+            raise SimulationError(f"{where}.name: 1-40 lowercase letters, digits and '-', got {name!r}")
+        if name in {arm.name for arm in arms}:
+            raise SimulationError(f"{where}.name: {name!r} is already an arm")
+        finetune = entry.get("finetune")
+        if not isinstance(finetune, dict) or "variant" not in finetune:
+            raise SimulationError(f"{where}.finetune: an object with at least the variant")
+        body = iteration | {"finetune": finetune, "train_rm": False, "parent_id": 1}
+        try:
+            IterationCreate.model_validate(body)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            raise SimulationError(f"{where}: {first['msg']}") from None
+        arms.append(Arm(name=name, finetune=dict(finetune)))
+    return arms
 
 
 @dataclass
@@ -25,6 +73,8 @@ class SimulationConfig:
     evaluate: dict[str, Any] = field(default_factory=dict)
     """The body of ``POST /api/v1/iterations/{id}/evaluate``."""
     iteration_timeout_s: float = 3600.0
+    arms: list[Arm] = field(default_factory=list)
+    """Baseline arms at equal budget (:class:`Arm`), run after each main iteration from 2 on."""
 
     @classmethod
     def load(cls, path: Path) -> SimulationConfig:
@@ -38,7 +88,7 @@ class SimulationConfig:
             raise SimulationError(
                 f"{path} is not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {exc}"
             ) from None
-        known = {"iteration", "teachers", "iterations", "evaluate", "iteration_timeout_s"}
+        known = {"iteration", "teachers", "iterations", "evaluate", "iteration_timeout_s", "arms"}
         unknown = sorted(set(data) - known)
         if unknown:
             raise SimulationError(
@@ -55,4 +105,5 @@ class SimulationConfig:
             iterations=int(data.get("iterations", 2)),
             evaluate=dict(data.get("evaluate", {})),
             iteration_timeout_s=float(data.get("iteration_timeout_s", 3600.0)),
+            arms=_arms(path, data.get("arms", []), data["iteration"]),
         )

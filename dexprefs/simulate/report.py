@@ -34,6 +34,110 @@ def _mean_std(s: dict[str, Any] | None) -> str:
     return "–" if not s or s["mean"] is None else f"{s['mean']:.2f} ± {s['std']:.2f} ({s['seeds']})"
 
 
+def _finetuned_set(record: dict[str, Any], teacher: str) -> dict[str, Any] | None:
+    """A teacher's criterion over the fine-tuned trajectories of a record's own iteration: the
+    set's mean with its standard error over trajectories, and the spread over its policies."""
+    t = record["teachers"][teacher]
+    own = [
+        row
+        for row in t["criterion_by_policy"]
+        if row["iteration_id"] == record["iteration_id"] and row["kind"] != "original"
+    ]
+    if not own:
+        return None
+    n = sum(row["trajectories"] for row in own)
+    mean = sum(row["mean"] * row["trajectories"] for row in own) / n
+    sets = [
+        row
+        for row in t["criterion_by_set"]
+        if row["iteration_id"] == record["iteration_id"] and row["kind"] != "original"
+    ]
+    # Population std of all the set's trajectories, pooled over tasks (one task in practice).
+    variance = sum(row["trajectories"] * (row["std"] ** 2 + (row["mean"] - mean) ** 2) for row in sets) / n
+    policy_means = np.array([row["mean"] for row in own])
+    return {
+        "mean": mean,
+        "sem_trajectories": float(np.sqrt(variance / n)),
+        "sem_policies": float(policy_means.std(ddof=1) / np.sqrt(len(own))) if len(own) > 1 else None,
+        "policies": len(own),
+        "trajectories": n,
+    }
+
+
+def arm_comparisons(summary: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per arm, iteration and teacher: the main chain's fine-tuned criterion minus the arm's, at the
+    same iteration (equal fine-tuning budget; higher is more human-like to the teacher), with the
+    standard error of the difference over trajectories and over policies (seeds)."""
+    main = {r["k"]: r for r in summary["iterations"]}
+    out = []
+    for name, records in summary.get("arms", {}).items():
+        for arm_record in records:
+            ours = main.get(arm_record["k"])
+            if ours is None:
+                continue
+            for teacher in arm_record["teachers"]:
+                a, b = _finetuned_set(ours, teacher), _finetuned_set(arm_record, teacher)
+                if a is None or b is None:
+                    continue
+                by_policies = (
+                    float(np.hypot(a["sem_policies"], b["sem_policies"]))
+                    if a["sem_policies"] is not None and b["sem_policies"] is not None
+                    else None
+                )
+                out.append(
+                    {
+                        "arm": name,
+                        "k": arm_record["k"],
+                        "teacher": teacher,
+                        "criterion": arm_record["teachers"][teacher]["criterion"],
+                        "main": a,
+                        "arm_set": b,
+                        "difference": a["mean"] - b["mean"],
+                        "se_trajectories": float(np.hypot(a["sem_trajectories"], b["sem_trajectories"])),
+                        "se_policies": by_policies,
+                    }
+                )
+    return out
+
+
+def _arm_markdown(summary: dict[str, Any]) -> list[str]:
+    arms = summary.get("arms") or {}
+    if not any(arms.values()):
+        return []
+    lines = ["", "## Baseline arms at equal budget (the main chain's fine-tuning budget and RM)", ""]
+    lines += [
+        "| iteration | arm | teacher | fine-tuned | Original | Not Sure | labels | success, fine-tuned |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, records in arms.items():
+        for r in records:
+            success = "; ".join(_mean_std(row["finetuned"]) for row in r["success"])
+            for teacher, t in r["teachers"].items():
+                p = t["preference"] or {}
+                lines.append(
+                    f"| {r['k']} | {name} | {teacher} | {_pct(p.get('policy_rm'))} | {_pct(p.get('original'))} | "
+                    f"{_pct(p.get('not_sure'))} | {p.get('labels', 0)} | {success} |"
+                )
+    comparisons = arm_comparisons(summary)
+    if comparisons:
+        lines += [
+            "",
+            "The paper's objective against each arm on each teacher's criterion (higher is better):",
+            "",
+        ]
+        lines += [
+            "| iteration | arm | teacher | criterion | Policy+RM | arm | difference | s.e. (trajectories) | s.e. (seeds) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for c in comparisons:
+            seeds = "–" if c["se_policies"] is None else f"{c['se_policies']:.3g}"
+            lines.append(
+                f"| {c['k']} | {c['arm']} | {c['teacher']} | {c['criterion']} | {c['main']['mean']:.4g} | "
+                f"{c['arm_set']['mean']:.4g} | {c['difference']:+.3g} | {c['se_trajectories']:.3g} | {seeds} |"
+            )
+    return lines
+
+
 def summary_markdown(summary: dict[str, Any]) -> str:
     lines = ["# Simulation summary", ""]
     lines += ["## Reward model held-out accuracy against each teacher's criterion (no noise)", ""]
@@ -119,6 +223,7 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         lines.append(
             f"| {r['k']} | {w['to_labeling_s']} | {w['to_done_s']} | {w['to_evaluated_s']} | {r['jobs_busy_s']} |"
         )
+    lines += _arm_markdown(summary)
     return "\n".join(lines) + "\n"
 
 

@@ -18,7 +18,7 @@ from typing import Any
 # ``dexprefs.simulate`` (as the tests do) is what the run calls.
 from dexprefs import simulate
 from dexprefs.simulate.client import Api, ExportedBatch, merge, read_export
-from dexprefs.simulate.config import SimulationConfig, SimulationError
+from dexprefs.simulate.config import Arm, SimulationConfig, SimulationError
 from dexprefs.simulate.measures import (
     criterion_by_policy,
     criterion_by_set,
@@ -82,53 +82,84 @@ class Simulation:
 
     @property
     def progress_path(self) -> Path:
-        """``progress.json`` in the report folder: the iteration id of each k, written right after
-        its POST, so that a rerun after a kill waits on the same iteration instead of a new one."""
+        """``progress.json`` in the report folder: the iteration id of each k (and of each arm's k),
+        written right after its POST, so that a rerun after a kill waits on the same iteration
+        instead of a new one."""
         return self.out_dir / "progress.json"
 
-    def _started_iterations(self) -> dict[int, int]:
+    def _progress(self) -> dict[str, dict[int, int]]:
+        """``{"": main chain, arm name: that arm}``, each ``{k: iteration id}``."""
         if not self.progress_path.is_file():
             return {}
         try:
             data = json.loads(self.progress_path.read_text())
-            return {int(k): int(v) for k, v in data["iterations"].items()}
+            chains = {"": data["iterations"]} | dict(data.get("arms", {}))
+            return {name: {int(k): int(v) for k, v in ids.items()} for name, ids in chains.items()}
         except (ValueError, KeyError, TypeError, AttributeError):
             raise SimulationError(
                 f"{self.progress_path} is not a simulate progress file; remove it or use another --out"
             ) from None
 
-    def _record_started(self, k: int, iteration_id: int) -> None:
-        started = self._started_iterations() | {k: iteration_id}
+    def _started_iterations(self, arm: Arm | None = None) -> dict[int, int]:
+        return self._progress().get(arm.name if arm else "", {})
+
+    def _record_started(self, k: int, iteration_id: int, arm: Arm | None = None) -> None:
+        progress = self._progress()
+        chain = arm.name if arm else ""
+        progress[chain] = progress.get(chain, {}) | {k: iteration_id}
+
+        def ordered(ids: dict[int, int]) -> dict[str, int]:
+            return {str(key): v for key, v in sorted(ids.items())}
+
+        data: dict[str, Any] = {"iterations": ordered(progress.pop("", {}))}
+        if progress:
+            data["arms"] = {name: ordered(ids) for name, ids in sorted(progress.items())}
         self.out_dir.mkdir(parents=True, exist_ok=True)
         tmp = self.progress_path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"iterations": {str(key): v for key, v in sorted(started.items())}}))
+        tmp.write_text(json.dumps(data))
         tmp.replace(self.progress_path)
+
+    def _folder(self, k: int, arm: Arm | None = None) -> Path:
+        """``iteration-<k>`` of the main chain, ``arms/<name>/iteration-<k>`` of an arm."""
+        return (self.out_dir / "arms" / arm.name if arm else self.out_dir) / f"iteration-{k}"
 
     def _remember_trained(self, train: ExportedBatch) -> None:
         """Count a train batch's pairs as seen by the RM: held-out accuracy leaves them out."""
         self.trained_pairs |= {frozenset((p["trajectory_a_id"], p["trajectory_b_id"])) for p in train.pairs}
 
-    def _finished_record(self, k: int, iteration_id: int) -> dict[str, Any] | None:
+    def _finished_record(self, k: int, iteration_id: int, arm: Arm | None = None) -> dict[str, Any] | None:
         """The summary of iteration k from an earlier run, when it finished for this iteration id."""
-        path = self.out_dir / f"iteration-{k}" / "summary.json"
+        path = self._folder(k, arm) / "summary.json"
         if not path.is_file():
             return None
         record = json.loads(path.read_text())
         return record if record.get("iteration_id") == iteration_id else None
 
     def run_iteration(
-        self, k: int, parent_id: int | None, iteration_id: int | None = None
+        self,
+        k: int,
+        parent_id: int | None,
+        iteration_id: int | None = None,
+        arm: Arm | None = None,
+        reward_model_id: int | None = None,
     ) -> tuple[int, dict[str, Any]]:
-        """Run iteration k, or with ``iteration_id`` (started by an earlier, killed run) see it through."""
+        """Run iteration k, or with ``iteration_id`` (started by an earlier, killed run) see it through.
+
+        With ``arm``: the arm's iteration k, fine-tuned from ``parent_id`` under the arm's reward
+        with the RM ``reward_model_id`` (the one that fine-tunes the main iteration k), no train
+        batch and no RM of its own; evaluated and reported like a main iteration."""
         started = time.monotonic()
+        title = f"{arm.name} " if arm else ""
         if iteration_id is None:
             body = dict(self.config.iteration)
             body |= {"parent_id": parent_id} if parent_id is not None else {"from_scratch": True}
+            if arm is not None:
+                body |= {"finetune": arm.finetune, "train_rm": False, "reward_model_id": reward_model_id}
             iteration_id = int(self.api.json("POST", "/api/v1/iterations", json=body)["id"])
-            self._record_started(k, iteration_id)
-            self.say(f"iteration {k} of {self.config.iterations}: id {iteration_id}")
+            self._record_started(k, iteration_id, arm)
+            self.say(f"{title}iteration {k} of {self.config.iterations}: id {iteration_id}")
         else:
-            self.say(f"iteration {k} of {self.config.iterations}: id {iteration_id}, resumed")
+            self.say(f"{title}iteration {k} of {self.config.iterations}: id {iteration_id}, resumed")
         marks: dict[str, float] = {}
         detail = self._wait(iteration_id, lambda d: d["phase"] in AFTER_RENDERING, "its trajectories")
         marks["to_labeling_s"] = time.monotonic() - started
@@ -155,20 +186,22 @@ class Simulation:
             time.sleep(1.0)
         marks["to_evaluated_s"] = time.monotonic() - started
 
-        folder = self.out_dir / f"iteration-{k}"
+        folder = self._folder(k, arm)
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "report.json").write_text(json.dumps(report, indent=2))
         curves = self.api.http.get(f"/api/v1/reports/{iteration_id}/plots/learning_curves.png")
         if curves.status_code == 200:
             (folder / "learning_curves.png").write_bytes(curves.content)
 
-        train = self._export(int(detail["batch_id"]))
-        batches = [train]
+        batches = []
+        if detail["batch_id"] is not None:  # an arm has no train batch
+            train = self._export(int(detail["batch_id"]))
+            batches.append(train)
+            self._remember_trained(train)
         eval_batch = self._export(int(evaluation["batch_id"])) if evaluation else None
         if eval_batch is not None:
             batches.append(eval_batch)
         everything = merge(batches)
-        self._remember_trained(train)
         unlabelled = [
             p["pair_id"]
             for p in everything.pairs
@@ -198,6 +231,7 @@ class Simulation:
             }
         record = {
             "k": k,
+            "arm": {"name": arm.name, "finetune": arm.finetune} if arm else None,
             "iteration_id": iteration_id,
             "parent_id": parent_id,
             "wall_clock": {key: round(v, 1) for key, v in marks.items()},
@@ -212,6 +246,15 @@ class Simulation:
         }
         (folder / "summary.json").write_text(json.dumps(record, indent=2))
         return iteration_id, record
+
+    def _run_arm(self, arm: Arm, k: int, parent_id: int, reward_model_id: int) -> tuple[int, dict[str, Any]]:
+        """The arm's iteration k: resumed or skipped as a main iteration is after a kill."""
+        earlier = self._started_iterations(arm).get(k)
+        record = self._finished_record(k, earlier, arm) if earlier is not None else None
+        if record is not None and earlier is not None:
+            self.say(f"{arm.name} iteration {k} of {self.config.iterations}: id {earlier}, finished earlier")
+            return earlier, record
+        return self.run_iteration(k, parent_id, earlier, arm=arm, reward_model_id=reward_model_id)
 
     def run(self) -> list[dict[str, Any]]:
         admin_token = self.api.http.headers["Authorization"].removeprefix("Bearer ")
@@ -236,6 +279,9 @@ class Simulation:
             thread.start()
             threads.append(thread)
         records: list[dict[str, Any]] = []
+        arm_records: dict[str, list[dict[str, Any]]] = {arm.name: [] for arm in self.config.arms}
+        arm_heads: dict[str, int] = {}
+        main_ids: dict[int, int] = {}
         parent_id = None
         started = self._started_iterations()
         try:
@@ -250,8 +296,18 @@ class Simulation:
                     self.say(f"iteration {k} of {self.config.iterations}: id {earlier}, finished earlier")
                 else:
                     parent_id, record = self.run_iteration(k, parent_id, earlier)
+                main_ids[k] = parent_id
                 records.append(record)
                 self.say(simulate.summary_line(record))
+                if k < 2 or not self.config.arms:
+                    continue
+                # The RM that fine-tuned main iteration k fine-tunes each arm's iteration k.
+                rm_id = int(self.api.json("GET", f"/api/v1/iterations/{main_ids[k - 1]}")["reward_model_id"])
+                for arm in self.config.arms:
+                    arm_parent = arm_heads.get(arm.name, main_ids[1])
+                    arm_heads[arm.name], arm_record = self._run_arm(arm, k, arm_parent, rm_id)
+                    arm_records[arm.name].append(arm_record)
+                    self.say(f"{arm.name}: " + simulate.summary_line(arm_record))
         finally:
             stop.set()
             for thread in threads:
@@ -263,6 +319,7 @@ class Simulation:
                 "evaluate": self.config.evaluate,
             },
             "iterations": records,
+            "arms": arm_records,
             "teachers": {
                 name: {
                     "labels": s.labels,
@@ -274,6 +331,7 @@ class Simulation:
                 for name, s in self.stats.items()
             },
         }
+        summary["arm_comparisons"] = simulate.arm_comparisons(summary)
         (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
         (self.out_dir / "summary.md").write_text(simulate.summary_markdown(summary))
         simulate.write_plots(summary, self.out_dir)

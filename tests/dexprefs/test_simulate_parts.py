@@ -196,3 +196,151 @@ def test_a_rerun_waits_on_the_iterations_a_killed_run_started(tmp_path, monkeypa
     sim.progress_path.write_text("not json")
     with pytest.raises(SimulationError, match="not a simulate progress file"):
         sim._started_iterations()
+
+
+def test_arms_are_checked_when_the_config_loads(tmp_path) -> None:
+    path = tmp_path / "arms.json"
+    base = {"iteration": {"tasks": ["HandOver"]}, "teachers": ["name=t,criterion=jerk"]}
+
+    def load(arms: object) -> SimulationConfig:
+        path.write_text(json.dumps(base | {"arms": arms}))
+        return SimulationConfig.load(path)
+
+    with pytest.raises(SimulationError, match=r"arms\[0\]: unknown key\(s\) finetune_ppo"):
+        load([{"name": "task-only", "finetune": {"variant": "task"}, "finetune_ppo": {"env_steps": 9}}])
+    with pytest.raises(SimulationError, match=r"arms\[0\].name: 1-40 lowercase"):
+        load([{"name": "Task Only", "finetune": {"variant": "task"}}])
+    with pytest.raises(SimulationError, match=r"arms\[1\].name: 'a' is already an arm"):
+        load([{"name": "a", "finetune": {"variant": "task"}}, {"name": "a", "finetune": {"variant": "task"}}])
+    with pytest.raises(SimulationError, match=r"arms\[0\].finetune: an object with at least the variant"):
+        load([{"name": "a", "finetune": {"alpha": 0.1}}])
+    with pytest.raises(SimulationError, match=r"arms\[0\]: .*variant"):
+        load([{"name": "a", "finetune": {"variant": "handcrafted"}}])
+    with pytest.raises(SimulationError, match="'arms' must be a list"):
+        load({"name": "a"})
+    config = load([{"name": "task-only", "finetune": {"variant": "task"}}])
+    assert [(arm.name, arm.finetune) for arm in config.arms] == [("task-only", {"variant": "task"})]
+
+
+class _ArmApi:
+    """Answers what ``run`` asks of the API besides the iterations themselves: the main iterations'
+    details (their RM) and the export of a main iteration finished before the kill."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, str]] = []
+        self.http = type("Http", (), {"headers": {"Authorization": "Bearer t"}})()
+
+    def json(self, method: str, path: str, **_: object) -> dict[str, object]:
+        self.calls.append((method, path))
+        iteration_id = int(path.rsplit("/", 1)[1])
+        return {"batch_id": 500 + iteration_id, "reward_model_id": 900 + iteration_id}
+
+
+def test_each_arm_follows_the_main_chain_from_iteration_2_with_its_rm_and_resumes(
+    tmp_path, monkeypatch
+) -> None:
+    from dexprefs.simulate import Simulation
+    from dexprefs.simulate.config import Arm
+
+    arms = [Arm("task-only", {"variant": "task"}), Arm("effort", {"variant": "reward_engineering"})]
+    config = SimulationConfig(iteration={"tasks": ["HandOver"]}, teachers=[], iterations=3, arms=arms)
+    sim = Simulation(_ArmApi(), "http://x", config, [], "pw", tmp_path, say=lambda _: None)
+    # Before the kill: main 1 and 2 finished, the task-only arm's iteration 2 (id 21) finished, the
+    # effort arm's iteration 2 (id 22) was running.
+    for k, iteration_id in ((1, 11), (2, 12)):
+        sim._record_started(k, iteration_id)
+        (tmp_path / f"iteration-{k}").mkdir()
+        (tmp_path / f"iteration-{k}" / "summary.json").write_text(
+            json.dumps({"k": k, "iteration_id": iteration_id})
+        )
+    sim._record_started(2, 21, arms[0])
+    sim._record_started(2, 22, arms[1])
+    folder = tmp_path / "arms" / "task-only" / "iteration-2"
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps({"k": 2, "iteration_id": 21}))
+    progress = json.loads(sim.progress_path.read_text())
+    assert progress == {
+        "iterations": {"1": 11, "2": 12},
+        "arms": {"effort": {"2": 22}, "task-only": {"2": 21}},
+    }
+
+    calls: list[tuple[object, ...]] = []
+
+    def run_iteration(k, parent_id, iteration_id=None, arm=None, reward_model_id=None):
+        new_id = iteration_id or 100 * k + (1 + arms.index(arm) if arm else 0)
+        calls.append((k, arm.name if arm else None, parent_id, iteration_id, reward_model_id))
+        return new_id, {"k": k, "iteration_id": new_id}
+
+    monkeypatch.setattr(sim, "run_iteration", run_iteration)
+    monkeypatch.setattr(sim, "_export", lambda batch_id: type("B", (), {"pairs": []})())
+    for helper in ("write_plots", "summary_line", "summary_markdown", "arm_comparisons"):
+        monkeypatch.setattr(f"dexprefs.simulate.{helper}", lambda *args: "")
+    sim.run()
+    assert calls == [
+        # Iteration 2's effort arm: waited on under its old id, from the originals, with main 1's RM.
+        (2, "effort", 11, 22, 911),
+        (3, None, 12, None, None),
+        # Iteration 3's arms: from each arm's iteration 2, with the RM that fine-tunes main 3.
+        (3, "task-only", 21, None, 912),
+        (3, "effort", 22, None, 912),
+    ]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [r["iteration_id"] for r in summary["arms"]["task-only"]] == [21, 301]
+    assert [r["iteration_id"] for r in summary["arms"]["effort"]] == [22, 302]
+
+
+def _record(k: int, iteration_id: int, kind: str, policy_means: list[float], std: float) -> dict:
+    rows = [
+        {
+            "policy_id": 10 * iteration_id + i,
+            "kind": kind,
+            "iteration_id": iteration_id,
+            "mean": m,
+            "trajectories": 20,
+        }
+        for i, m in enumerate(policy_means)
+    ]
+    original = {"policy_id": 1, "kind": "original", "iteration_id": 1, "mean": -9.0, "trajectories": 20}
+    mean = float(np.mean(policy_means))
+    spread = float(np.sqrt(std**2 + np.var(policy_means)))  # the std of the pooled trajectories
+    by_set = [
+        {
+            "task": "HandOver",
+            "kind": kind,
+            "iteration_id": iteration_id,
+            "mean": mean,
+            "std": spread,
+            "trajectories": 60,
+        },
+        {
+            "task": "HandOver",
+            "kind": "original",
+            "iteration_id": 1,
+            "mean": -9.0,
+            "std": 1.0,
+            "trajectories": 20,
+        },
+    ]
+    teacher = {"criterion": "jerk", "criterion_by_policy": [*rows, original], "criterion_by_set": by_set}
+    return {"k": k, "iteration_id": iteration_id, "teachers": {"t": teacher}}
+
+
+def test_arm_comparisons_give_the_difference_of_the_fine_tuned_sets_with_its_standard_errors() -> None:
+    from dexprefs.simulate import arm_comparisons
+
+    summary = {
+        "iterations": [_record(2, 2, "rm_finetuned", [1.0, 2.0, 3.0], 0.5)],
+        "arms": {"task-only": [_record(2, 5, "task_finetuned", [0.0, 0.5, 1.0], 0.5)]},
+    }
+    (c,) = arm_comparisons(summary)
+    assert (c["arm"], c["k"], c["teacher"], c["criterion"]) == ("task-only", 2, "t", "jerk")
+    assert c["main"]["mean"] == pytest.approx(2.0) and c["arm_set"]["mean"] == pytest.approx(0.5)
+    assert c["difference"] == pytest.approx(1.5)
+    main_sem = np.sqrt((0.25 + np.var([1.0, 2.0, 3.0])) / 60)
+    arm_sem = np.sqrt((0.25 + np.var([0.0, 0.5, 1.0])) / 60)
+    assert c["se_trajectories"] == pytest.approx(np.hypot(main_sem, arm_sem))
+    seeds = np.hypot(
+        np.std([1.0, 2.0, 3.0], ddof=1) / np.sqrt(3), np.std([0.0, 0.5, 1.0], ddof=1) / np.sqrt(3)
+    )
+    assert c["se_policies"] == pytest.approx(seeds)
+    assert arm_comparisons({"iterations": [], "arms": summary["arms"]}) == []
