@@ -46,7 +46,7 @@ from server.schemas.reports import (
     TaskSuccess,
 )
 from server.services.errors import NotFound
-from server.services.iterations import EVALUATE_TASK
+from server.services.evaluation import EVALUATE_TASK
 from server.services.quality import label_quality
 
 WIN, LOSS, NOT_SURE = 1, -1, 0

@@ -150,7 +150,7 @@ def test_report_of_a_first_iteration_and_errors(client, admin, db, settings, mak
 
 def test_cli_report(db, settings, make_user, settings_env, sent):
     from dexprefs.cli import app
-    from server.services.iterations import evaluate
+    from server.services.evaluation import evaluate
 
     loop = build_loop(db, settings)
     with db.session() as session:

@@ -9,7 +9,7 @@ from sqlalchemy import select
 
 from server.artifacts import ArtifactStore
 from server.db.models import Iteration, Job, JobStatus, RewardModel, Trajectory
-from server.services.iterations import evaluate
+from server.services.evaluation import evaluate
 from server.services.reports import iteration_report
 from tests.server.loop_rows import build_loop, pairs_of
 from worker.evaluation import evaluate_iteration, tsne_path

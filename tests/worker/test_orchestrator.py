@@ -16,123 +16,29 @@ from server.db.models import (
     Iteration,
     Job,
     JobStatus,
-    Label,
     Pair,
     Policy,
     PolicyKind,
     RewardModel,
     Trajectory,
-    VideoStatus,
 )
+from tests.worker.fake_worker import CONFIG, Outbox, label_all, make_iteration, phase_of, play
 from worker.orchestrator import advance_iteration, reap_stale_jobs, sample_pairs, tick
-
-CONFIG = {
-    "tasks": ["HandOver", "CatchUnderarm"],
-    "seeds_per_task": 2,
-    "ppo": {"total_iterations": 4},
-    "finetune_ppo": {"total_iterations": 2},
-    "finetune": {"alpha": 0.2},
-    "rollouts_per_checkpoint": 2,
-    "pairs_per_batch": 6,
-    "labels_per_pair": 1,
-    "rm": {"max_steps": 10},
-    "max_attempts": 2,
-}
-
-
-class Outbox(list):
-    def __call__(self, name, *args):
-        self.append((name, args))
-
-    def take(self):
-        items = list(self)
-        self.clear()
-        return items
-
-
-def _iteration(db, config=CONFIG, parent_id=None, index=1) -> int:
-    with db.session() as session:
-        row = Iteration(index=index, parent_id=parent_id, status="created", config=config)
-        session.add(row)
-        session.commit()
-        return row.id
-
-
-def _play(db, sent, *, kept=True, fail=(), success=None):
-    """Do what the sent tasks would do; ``fail`` names kinds whose job fails instead; ``success``
-    maps a checkpoint step to its evaluated success rate (none evaluated by default)."""
-    for name, args in sent:
-        target, job_id = args[0], args[1]
-        with db.session() as session:
-            job = session.get(Job, job_id)
-            job.attempts += 1
-            if name in fail:
-                job.status, job.error = JobStatus.failed, f"RuntimeError: {name} broke"
-                session.commit()
-                continue
-            if name == "ppo.train_policy":
-                for step in (2, 4):
-                    session.add(
-                        Checkpoint(
-                            policy_id=target,
-                            step=step,
-                            path=f"p/{target}/{step}",
-                            kept=kept and step == 2,
-                            success_rate=(success or {}).get(step),
-                        )  # fmt: skip
-                    )
-            elif name == "sim.collect_trajectories":
-                checkpoint = session.get(Checkpoint, target)
-                policy = session.get(Policy, checkpoint.policy_id)
-                for seed in range(args[2]):
-                    session.add(
-                        Trajectory(
-                            task=policy.task, policy_id=policy.id, checkpoint_id=target, seed=seed,
-                            length=30, n_hands=2, npz_path=f"t/{target}/{seed}.npz",
-                            video_status=VideoStatus.pending,
-                        )
-                    )  # fmt: skip
-            elif name == "sim.render_trajectory":
-                session.get(Trajectory, target).video_status = VideoStatus.ready
-            elif name == "rm.train":
-                row = session.get(RewardModel, target)
-                row.status, row.path = "ready", f"reward_models/{target}"
-            job.status = JobStatus.succeeded
-            session.commit()
-
-
-def _label_all(db, batch_id, labeler_id):
-    with db.session() as session:
-        for pair in session.scalars(select(Pair).where(Pair.batch_id == batch_id)):
-            session.add(
-                Label(
-                    pair_id=pair.id, labeler_id=labeler_id, choice="left", left_trajectory_id=pair.trajectory_a_id,
-                    preferred_trajectory_id=pair.trajectory_a_id, client_token=f"token-{pair.id}",
-                )
-            )  # fmt: skip
-            pair.labels_missing = 0
-        session.commit()
-
-
-def _phase(db, iteration_id):
-    with db.session() as session:
-        row = session.get(Iteration, iteration_id)
-        return row.status, row.phase, row.error
 
 
 def test_a_first_iteration_goes_through_every_phase(db, make_user):
     send = Outbox()
-    iteration_id = _iteration(db)
+    iteration_id = make_iteration(db)
     assert advance_iteration(db, iteration_id, send) == "training_policies"
     first = send.take()
     # Alg. 1: within a task one policy at a time; the two tasks side by side.
     assert [name for name, _ in first] == ["ppo.train_policy"] * 2
     assert advance_iteration(db, iteration_id, send) == "training_policies" and send == []  # idempotent
-    _play(db, first)
+    play(db, first)
     advance_iteration(db, iteration_id, send)
     second = send.take()
     assert len(second) == 2 and {a[0] for _, a in second}.isdisjoint({a[0] for _, a in first})
-    _play(db, second, kept=False, success={2: 0.6, 4: 0.3})  # these two fall back to their best
+    play(db, second, kept=False, success={2: 0.6, 4: 0.3})  # these two fall back to their best
 
     assert advance_iteration(db, iteration_id, send) == "collecting"
     collect = send.take()
@@ -148,12 +54,12 @@ def test_a_first_iteration_goes_through_every_phase(db, make_user):
         notes = session.scalars(select(Job.message).where(Job.kind == "sim.collect_trajectories")).all()
     assert sorted(steps.values()) == [2, 2, 2, 2] and sum(kept.values()) == 2
     assert sum(1 for n in notes if n and "fell back to its best evaluated one (step 2, success 0.6" in n) == 2
-    _play(db, collect)
+    play(db, collect)
 
     assert advance_iteration(db, iteration_id, send) == "rendering"
     renders = send.take()
     assert len(renders) == 8
-    _play(db, renders)
+    play(db, renders)
 
     assert advance_iteration(db, iteration_id, send) == "labeling" and send == []
     with db.session() as session:
@@ -166,19 +72,19 @@ def test_a_first_iteration_goes_through_every_phase(db, make_user):
         assert task_a == task_b == pair.task and policy_a != policy_b
     assert advance_iteration(db, iteration_id, send) == "labeling"  # waits for labels, one batch only
 
-    _label_all(db, batch.id, make_user("labeler").id)
+    label_all(db, batch.id, make_user("labeler").id)
     assert advance_iteration(db, iteration_id, send) == "training_rm"
     rm = send.take()
     assert [name for name, _ in rm] == ["rm.train"]
-    _play(db, rm)
+    play(db, rm)
     assert advance_iteration(db, iteration_id, send) == "done"
-    assert _phase(db, iteration_id) == ("done", "done", None)
+    assert phase_of(db, iteration_id) == ("done", "done", None)
     assert advance_iteration(db, iteration_id, send) == "done" and send == []
 
 
 def test_the_next_iteration_fine_tunes_the_parents_policies_with_its_rm(db):
     send = Outbox()
-    parent_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
+    parent_id = make_iteration(db, CONFIG | {"tasks": ["HandOver"]})
     with db.session() as session:
         parent = session.get(Iteration, parent_id)
         parent.status, parent.phase = "done", "done"
@@ -188,7 +94,7 @@ def test_the_next_iteration_fine_tunes_the_parents_policies_with_its_rm(db):
         session.commit()
         original_ids, rm_id = [p.id for p in originals], rm.id
 
-    child_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]}, parent_id=parent_id, index=2)
+    child_id = make_iteration(db, CONFIG | {"tasks": ["HandOver"]}, parent_id=parent_id, index=2)
     advance_iteration(db, child_id, send)
     with db.session() as session:
         children = session.scalars(
@@ -201,39 +107,39 @@ def test_the_next_iteration_fine_tunes_the_parents_policies_with_its_rm(db):
     }  # fmt: skip
     first = send.take()
     assert [(name, args[0]) for name, args in first] == [("ppo.train_policy", children[0].id)]
-    _play(db, first)
+    play(db, first)
     advance_iteration(db, child_id, send)
     second = send.take()
     assert [(name, args[0]) for name, args in second] == [("ppo.train_policy", children[1].id)]
-    _play(db, second)
+    play(db, second)
     assert advance_iteration(db, child_id, send) == "collecting"
 
 
 def test_a_parent_without_a_ready_rm_fails_the_child_with_the_reason(db):
-    parent_id = _iteration(db)
+    parent_id = make_iteration(db)
     with db.session() as session:
         session.get(Iteration, parent_id).status = "done"
         session.commit()
-    child_id = _iteration(db, parent_id=parent_id, index=2)
+    child_id = make_iteration(db, parent_id=parent_id, index=2)
     assert advance_iteration(db, child_id, Outbox()) is None
-    status, _, error = _phase(db, child_id)
+    status, _, error = phase_of(db, child_id)
     assert status == "failed" and "no ready reward model" in error
 
 
 def test_a_failed_job_is_sent_again_then_fails_the_iteration_with_its_reason(db):
     send = Outbox()
-    iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
+    iteration_id = make_iteration(db, CONFIG | {"tasks": ["HandOver"]})
     advance_iteration(db, iteration_id, send)
     first = send.take()
-    _play(db, first, fail=("ppo.train_policy",))
+    play(db, first, fail=("ppo.train_policy",))
     advance_iteration(db, iteration_id, send)
     assert send.take() == first  # attempt 2 of 2
     with db.session() as session:
         job = session.get(Job, first[0][1][1])
         assert job.status == JobStatus.queued and "attempt 1 failed: RuntimeError" in job.message
-    _play(db, first, fail=("ppo.train_policy",))
+    play(db, first, fail=("ppo.train_policy",))
     advance_iteration(db, iteration_id, send)
-    status, phase, error = _phase(db, iteration_id)
+    status, phase, error = phase_of(db, iteration_id)
     assert status == "failed" and phase == "training_policies"
     assert "after 2 attempt(s): RuntimeError: ppo.train_policy broke" in error
     assert send == []
@@ -241,7 +147,7 @@ def test_a_failed_job_is_sent_again_then_fails_the_iteration_with_its_reason(db)
 
 def test_the_reaper_resends_a_job_whose_heartbeat_stopped_then_fails_it(db):
     send = Outbox()
-    iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
+    iteration_id = make_iteration(db, CONFIG | {"tasks": ["HandOver"]})
     advance_iteration(db, iteration_id, send)
     (name, args), = send.take()  # fmt: skip
     job_id = args[1]
@@ -264,13 +170,13 @@ def test_the_reaper_resends_a_job_whose_heartbeat_stopped_then_fails_it(db):
     (reaped,) = reap_stale_jobs(db, send, stale_seconds=60)
     assert not reaped.resent and "worker lost: heartbeat stopped" in reaped.reason and send == []
     tick(db, send)
-    status, _, error = _phase(db, iteration_id)
+    status, _, error = phase_of(db, iteration_id)
     assert status == "failed" and "worker lost" in error
 
 
 def test_the_reaper_resends_the_evaluation_of_a_done_iteration_not_jobs_of_a_cancelled_one(db):
     send = Outbox()
-    done_id, cancelled_id = _iteration(db), _iteration(db, index=2)
+    done_id, cancelled_id = make_iteration(db), make_iteration(db, index=2)
     stale = utcnow() - timedelta(seconds=120)
     with db.session() as session:
         session.get(Iteration, done_id).status = "done"
@@ -294,7 +200,7 @@ def test_a_job_still_queued_long_after_its_message_is_sent_again_once_per_period
     """The sender can die between the commit that queued a job and the send (or the broker can
     lose the message): the row says queued forever unless the reaper sends it again."""
     send = Outbox()
-    iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
+    iteration_id = make_iteration(db, CONFIG | {"tasks": ["HandOver"]})
     advance_iteration(db, iteration_id, send)
     (lost,) = send.take()  # the message that never reached a worker
     job_id = lost[1][1]
@@ -322,15 +228,15 @@ def test_a_job_still_queued_long_after_its_message_is_sent_again_once_per_period
 
 def test_an_unknown_task_fails_the_iteration_before_any_job(db):
     send = Outbox()
-    iteration_id = _iteration(db, CONFIG | {"tasks": ["HandOver", "Juggle"]})
+    iteration_id = make_iteration(db, CONFIG | {"tasks": ["HandOver", "Juggle"]})
     advance_iteration(db, iteration_id, send)
-    status, _, error = _phase(db, iteration_id)
+    status, _, error = phase_of(db, iteration_id)
     assert status == "failed" and "unknown task(s) Juggle; known: " in error and send == []
 
 
 def test_cancelled_iterations_are_left_alone(db):
     send = Outbox()
-    iteration_id = _iteration(db)
+    iteration_id = make_iteration(db)
     with db.session() as session:
         session.get(Iteration, iteration_id).status = "cancelled"
         session.commit()
@@ -381,86 +287,3 @@ def test_select_checkpoint_prefers_the_last_kept_then_the_best_evaluated_then_th
     assert chosen.step == 3 and "best evaluated one (step 3, success 0.77; last: step 4, success 0.0)" in note
     chosen, note = select_checkpoint(checkpoints((1, None, False), (2, None, False)))
     assert chosen.step == 2 and "was evaluated" in note
-
-
-def _done_parent_with_originals(db, rm_status="ready"):
-    parent_id = _iteration(db, CONFIG | {"tasks": ["HandOver"]})
-    with db.session() as session:
-        parent = session.get(Iteration, parent_id)
-        parent.status, parent.phase = "done", "done"
-        originals = [Policy(iteration_id=parent_id, task="HandOver", seed=s, config={}) for s in (0, 1)]
-        rm = RewardModel(iteration_id=parent_id, status=rm_status, path="reward_models/1")
-        session.add_all([*originals, rm])
-        session.commit()
-        return parent_id, rm.id
-
-
-def test_a_baseline_arm_fine_tunes_under_its_variant_and_is_done_without_labels_or_an_rm(db):
-    send = Outbox()
-    parent_id, rm_id = _done_parent_with_originals(db)
-    arm = CONFIG | {
-        "tasks": ["HandOver"], "train_rm": False, "finetune": {"variant": "task"}, "reward_model_id": rm_id
-    }  # fmt: skip
-    arm_id = _iteration(db, arm, parent_id=parent_id, index=2)
-    for _ in range(2):  # Alg. 1: one policy after the other
-        advance_iteration(db, arm_id, send)
-        _play(db, send.take())
-    assert advance_iteration(db, arm_id, send) == "collecting"
-    _play(db, send.take())
-    assert advance_iteration(db, arm_id, send) == "rendering"
-    _play(db, send.take())
-    assert advance_iteration(db, arm_id, send) == "done"
-    assert send == [] and _phase(db, arm_id) == ("done", "done", None)
-    with db.session() as session:
-        children = session.scalars(select(Policy).where(Policy.iteration_id == arm_id)).all()
-        batches = session.scalars(select(Batch).where(Batch.iteration_id == arm_id)).all()
-        models = session.scalars(select(RewardModel).where(RewardModel.iteration_id == arm_id)).all()
-        trained = session.scalars(select(Job.kind).where(Job.iteration_id == arm_id)).all()
-    assert {c.kind for c in children} == {PolicyKind.task_finetuned}
-    assert sorted(c.name for c in children) == ["HandOver-it2-s0-task", "HandOver-it2-s1-task"]
-    assert all(c.config["reward_model_id"] == rm_id for c in children)  # the RM that judges them
-    assert all(c.config["finetune"] == {"variant": "task"} for c in children)
-    assert batches == [] and models == [] and "rm.train" not in trained
-
-
-def test_an_arm_of_an_arm_fine_tunes_with_the_rm_it_names(db):
-    send = Outbox()
-    parent_id, rm_id = _done_parent_with_originals(db)
-    with db.session() as session:  # the first arm's rows: done, its children, no RM of its own
-        first_arm = Iteration(
-            index=2, parent_id=parent_id, status="done", phase="done",
-            config=CONFIG | {"tasks": ["HandOver"], "train_rm": False},
-        )  # fmt: skip
-        session.add(first_arm)
-        session.flush()
-        session.add_all(
-            [Policy(iteration_id=first_arm.id, task="HandOver", seed=s, config={}) for s in (0, 1)]
-        )
-        session.commit()
-        first_arm_id = first_arm.id
-    ablation = CONFIG | {"tasks": ["HandOver"], "train_rm": False, "finetune": {"variant": "kl_ablation"}}
-    unnamed = _iteration(db, ablation, parent_id=first_arm_id, index=3)
-    advance_iteration(db, unnamed, send)
-    status, _, error = _phase(db, unnamed)
-    assert status == "failed" and error == (
-        f"parent iteration {first_arm_id} has no ready reward model for finetune.variant kl_ablation"
-    )
-    named = _iteration(db, ablation | {"reward_model_id": rm_id}, parent_id=first_arm_id, index=3)
-    advance_iteration(db, named, send)
-    with db.session() as session:
-        children = session.scalars(select(Policy).where(Policy.iteration_id == named)).all()
-    assert _phase(db, named)[0] == "running"
-    assert {c.kind for c in children} == {PolicyKind.kl_ablation}
-    assert {c.config["reward_model_id"] for c in children} == {rm_id}
-
-
-def test_a_task_only_arm_needs_no_reward_model_at_all(db):
-    send = Outbox()
-    parent_id, _ = _done_parent_with_originals(db, rm_status="failed")
-    arm = CONFIG | {"tasks": ["HandOver"], "train_rm": False, "finetune": {"variant": "task"}}
-    arm_id = _iteration(db, arm, parent_id=parent_id, index=2)
-    advance_iteration(db, arm_id, send)
-    with db.session() as session:
-        children = session.scalars(select(Policy).where(Policy.iteration_id == arm_id)).all()
-    assert _phase(db, arm_id)[0] == "running" and [name for name, _ in send] == ["ppo.train_policy"]
-    assert {c.config["reward_model_id"] for c in children} == {None}

@@ -13,6 +13,7 @@ from server.schemas.iterations import (
     IterationDetail,
     IterationsPublic,
 )
+from server.services import evaluation as evaluation_service
 from server.services import iterations as service
 
 PREFIX = "/api/v1/iterations"
@@ -81,4 +82,4 @@ def evaluate_iteration(
     """Make the iteration's eval batch (RM-fine-tuned vs original trajectories, labelled on the same
     page) and send the analysis job (RM scores, diversity, t-SNE) that the report reads. A second
     call returns the same batch and job."""
-    return service.evaluate(session, settings, iteration_id, body, created_by_id=admin.id)
+    return evaluation_service.evaluate(session, settings, iteration_id, body, created_by_id=admin.id)
