@@ -10,6 +10,9 @@ import os
 import shutil
 from pathlib import Path, PurePosixPath
 
+CHECKPOINT_FILES = ("model.safetensors", "config.json", "state.json")
+"""The files of a policy checkpoint folder (``worker/training/ppo/checkpoints.py`` writes them)."""
+
 
 class UnsafePathError(ValueError):
     """A relative path that would leave the artifact folder."""

@@ -1,6 +1,7 @@
 """The policies an iteration trains, created when it starts (docs/iterations.md).
 
-Iteration 1 trains tasks x seeds from scratch; a later one fine-tunes one child per parent policy
+Iteration 1 trains tasks x seeds from scratch (or from a pretrained checkpoint per task,
+``originals_from``); a later one fine-tunes one child per parent policy
 under the iteration's ``finetune_ppo`` settings and ``finetune`` reward, with the RM its config
 names (``reward_model_id``) or else the parent iteration's. The child's kind follows the reward
 (``FINETUNE_VARIANT_KIND``): a task-only or reward-engineering arm needs no RM.
@@ -35,7 +36,8 @@ def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> di
 
 
 def create_policies(step: Step) -> None:
-    """Iteration 1: tasks x seeds from scratch. Later: one fine-tuned child per parent policy,
+    """Iteration 1: tasks x seeds, from scratch or from the task's ``originals_from`` checkpoint
+    (recorded as the policy's ``init_from``). Later: one fine-tuned child per parent policy,
     starting from the checkpoint the parent iteration selected for the parent (see
     `worker.policies.finetune_start`), of the kind its ``finetune.variant`` makes, rewarded by
     :func:`server.repositories.iterations.finetuning_reward_model` (required by the RM variants)."""
@@ -47,7 +49,9 @@ def create_policies(step: Step) -> None:
         raise IterationFailed(f"unknown task(s) {', '.join(unknown)}; known: {', '.join(sim.list_tasks())}")
     ppo = dict(config.get("ppo", {}))
     if iteration.parent_id is None:
+        pretrained = dict(config.get("originals_from") or {})
         for task in config["tasks"]:
+            start = {"init_from": pretrained[task]} if task in pretrained else {}
             for seed in range(int(config["seeds_per_task"])):
                 step.session.add(
                     Policy(
@@ -56,7 +60,7 @@ def create_policies(step: Step) -> None:
                         seed=seed,
                         kind=PolicyKind.original,
                         name=f"{task}-it{iteration.index}-s{seed}",
-                        config=ppo,
+                        config={**ppo, **start},
                         created_at=utcnow(),
                     )
                 )

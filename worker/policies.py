@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from server.artifacts import ArtifactStore
+from server.artifacts import CHECKPOINT_FILES, ArtifactStore
 from server.db.base import utcnow
 from server.db.models import Checkpoint, Iteration, Policy, Trajectory, VideoStatus
 from server.db.session import Database
@@ -37,7 +37,10 @@ def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
 
 
 FINETUNE_KEYS = ("finetune", "reward_model_id")
-"""Policy config keys that describe the fine-tuning reward; every other key is a PPOConfig field."""
+"""Policy config keys that describe the fine-tuning reward."""
+INIT_KEY = "init_from"
+"""Policy config key of an original's pretrained starting checkpoint (a path in the artifact store).
+Every key but these is a PPOConfig field."""
 
 
 def _reward_hook(
@@ -103,6 +106,19 @@ def finetune_start(db: Database, store: ArtifactStore, parent_id: int) -> Path:
     return last
 
 
+def pretrained_start(store: ArtifactStore, policy: Policy) -> Path | None:
+    """The checkpoint folder an original starts from (its ``init_from``), or None for random weights."""
+    relative = policy.config.get(INIT_KEY)
+    if relative is None:
+        return None
+    folder = store.path(str(relative))
+    if not all((folder / name).is_file() for name in CHECKPOINT_FILES):
+        raise RuntimeError(
+            f"policy {policy.id}: its pretrained checkpoint {relative!r} is gone from the artifact store"
+        )
+    return folder
+
+
 def finished_policies(db: Database, policy: Policy) -> list[int]:
     """Policies of the same set (iteration, task, kind) trained before this one: S of Alg. 1."""
     with db.session() as session:
@@ -122,9 +138,13 @@ def train_policy_row(
         if policy is None:
             raise ValueError(f"policy {policy_id} does not exist")
         session.expunge(policy)
-    overrides = {k: v for k, v in policy.config.items() if k not in FINETUNE_KEYS}
+    overrides = {k: v for k, v in policy.config.items() if k not in (*FINETUNE_KEYS, INIT_KEY)}
     config = config_for_task(policy.task, **{**overrides, "seed": policy.seed})
-    init_from = None if policy.parent_id is None else finetune_start(db, store, policy.parent_id)
+    init_from = (
+        finetune_start(db, store, policy.parent_id)
+        if policy.parent_id is not None
+        else pretrained_start(store, policy)
+    )
     reward_transform = _reward_hook(db, store, policy, config.num_envs, init_from)
     finished = []
     for other in finished_policies(db, policy):

@@ -130,6 +130,12 @@ class IterationCreate(BaseModel):
     no RM of its own; it is evaluated like any other. A baseline arm that spends no train labels
     (task-only fine-tuning, the RM-only ablation or reward engineering beside the main chain, with
     the main chain's RM as ``reward_model_id``)."""
+    originals_from: dict[str, str] = Field(default_factory=dict, max_length=64)
+    """Per task, a policy checkpoint folder in the artifact store (a path relative to it, e.g.
+    ``pretrained/HandOver``: a ``checkpoints/iter_*`` folder of a ``dexprefs train`` run, copied in)
+    whose weights and observation statistics the task's originals start from instead of random
+    ones; each seed then trains the ``ppo`` budget from there. Only for an iteration that trains
+    originals."""
     from_scratch: StrictBool = False
     """Train new policies from scratch even when a done iteration exists."""
     max_attempts: int = Field(default=3, ge=1, le=20)
@@ -168,6 +174,15 @@ class IterationCreate(BaseModel):
     def _one_parent(self) -> IterationCreate:
         if self.from_scratch and self.parent_id is not None:
             raise ValueError("from_scratch and parent_id exclude each other")
+        return self
+
+    @model_validator(mode="after")
+    def _originals_of_the_tasks(self) -> IterationCreate:
+        for task, path in self.originals_from.items():
+            if task not in self.tasks:
+                raise ValueError(f"originals_from: {task[:64]!r} is not one of this iteration's tasks")
+            if not 0 < len(path) <= 500:
+                raise ValueError(f"originals_from.{task}: a path of 1-500 characters in the artifact store")
         return self
 
 

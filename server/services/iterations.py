@@ -6,10 +6,12 @@ this side writes the row that asks for an iteration and reads the rows that tell
 
 from __future__ import annotations
 
+import json
 from typing import Literal, cast
 
 from sqlalchemy.orm import Session
 
+from server.artifacts import CHECKPOINT_FILES, ArtifactStore, UnsafePathError
 from server.config import Settings
 from server.db.base import utcnow
 from server.db.models import (
@@ -86,6 +88,7 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
                 "with rm.ensemble_size >= 2"
             )
     _check_finetuning_reward_model(session, body, parent)
+    _check_originals_from(settings, body, parent)
     config = body.model_dump(exclude={"parent_id", "from_scratch"})
     iteration = Iteration(
         index=parent.index + 1 if parent is not None else repo.next_index(session),
@@ -129,6 +132,37 @@ def _check_finetuning_reward_model(session: Session, body: IterationCreate, pare
             f"reward_model_id: iteration {parent.id} trained no reward model (train_rm false), and "
             f"finetune.variant {variant} needs one: name the RM that fine-tunes this iteration"
         )
+
+
+def _check_originals_from(settings: Settings, body: IterationCreate, parent: Iteration | None) -> None:
+    """Refuse, naming the field, pretrained originals for an iteration that fine-tunes, and a path
+    that is not a checkpoint folder of the task inside the artifact store."""
+    if not body.originals_from:
+        return
+    if parent is not None:
+        raise Invalid(
+            f"originals_from: this iteration fine-tunes iteration {parent.id}'s policies; pretrained "
+            "originals start an iteration that trains originals (send from_scratch: true)"
+        )
+    store = ArtifactStore(settings.artifacts_dir)
+    for task, relative in body.originals_from.items():
+        field = f"originals_from.{task}"
+        try:
+            folder = store.path(relative)
+        except UnsafePathError as exc:
+            raise Invalid(f"{field}: {exc}") from None
+        missing = [name for name in CHECKPOINT_FILES if not (folder / name).is_file()]
+        if missing:
+            raise Invalid(
+                f"{field}: {relative!r} is not a policy checkpoint folder in the artifact store "
+                f"(no {', '.join(missing)})"
+            )
+        try:
+            saved_task = json.loads((folder / "config.json").read_text()).get("task")
+        except (OSError, ValueError, AttributeError):
+            raise Invalid(f"{field}: {relative!r}/config.json is not a PPO config") from None
+        if saved_task != task:
+            raise Invalid(f"{field}: {relative!r} is a policy of {saved_task!r}, not {task!r}")
 
 
 def get_iteration(session: Session, iteration_id: int, *, for_update: bool = False) -> Iteration:

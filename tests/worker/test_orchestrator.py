@@ -287,3 +287,18 @@ def test_select_checkpoint_prefers_the_last_kept_then_the_best_evaluated_then_th
     assert chosen.step == 3 and "best evaluated one (step 3, success 0.77; last: step 4, success 0.0)" in note
     chosen, note = select_checkpoint(checkpoints((1, None, False), (2, None, False)))
     assert chosen.step == 2 and "was evaluated" in note
+
+
+def test_pretrained_originals_record_their_starting_checkpoint(db):
+    send = Outbox()
+    config = CONFIG | {"originals_from": {"CatchUnderarm": "pretrained/CatchUnderarm"}}
+    iteration_id = make_iteration(db, config)
+    advance_iteration(db, iteration_id, send)
+    with db.session() as session:
+        policies = session.scalars(select(Policy).where(Policy.iteration_id == iteration_id)).all()
+    starts = {(p.task, p.seed): p.config.get("init_from") for p in policies}
+    assert starts == {
+        ("HandOver", 0): None, ("HandOver", 1): None,
+        ("CatchUnderarm", 0): "pretrained/CatchUnderarm", ("CatchUnderarm", 1): "pretrained/CatchUnderarm",
+    }  # fmt: skip
+    assert all(p.config["total_iterations"] == 4 for p in policies)  # each trains the ppo budget

@@ -127,3 +127,48 @@ def test_a_fine_tune_starts_from_the_checkpoint_its_parents_iteration_selected(d
     store.path(f"policies/{parent_id}/checkpoints/iter_000400").rmdir()
     with pytest.raises(RuntimeError, match="selected checkpoint .* is gone"):
         finetune_start(db, store, parent_id)
+
+
+@pytest.mark.slow
+def test_an_original_starts_from_its_pretrained_checkpoint_and_refuses_other_networks(db, settings):
+    import shutil
+
+    from worker.training.ppo.checkpoints import latest_checkpoint, load_agent
+
+    store = ArtifactStore(settings.artifacts_dir)
+    with db.session() as session:
+        donor = Policy(task="HandOver", seed=0, config=TINY)
+        session.add(donor)
+        session.commit()
+        donor_id = donor.id
+    train_policy_row(db, store, donor_id)
+    pretrained = store.path("pretrained/HandOver")
+    shutil.copytree(latest_checkpoint(store.path(f"policies/{donor_id}")), pretrained)
+    start = load_agent(pretrained)
+    with db.session() as session:
+        # One iteration of 0 lr: the policy keeps the pretrained weights, so its first checkpoint
+        # is the donor's policy; a fresh random start would differ everywhere.
+        frozen = TINY | {
+            "total_iterations": 1,
+            "checkpoint_every": 1,
+            "learning_rate": 0.0,
+            "adaptive_lr": False,
+        }
+        original = Policy(task="HandOver", seed=3, config=frozen | {"init_from": "pretrained/HandOver"})
+        wider = Policy(
+            task="HandOver",
+            seed=4,
+            config=TINY | {"actor_hidden": [64, 64], "init_from": "pretrained/HandOver"},
+        )
+        gone = Policy(task="HandOver", seed=5, config=TINY | {"init_from": "pretrained/Missing"})
+        session.add_all([original, wider, gone])
+        session.commit()
+        original_id, wider_id, gone_id = original.id, wider.id, gone.id
+    assert train_policy_row(db, store, original_id) == 1
+    trained = load_agent(latest_checkpoint(store.path(f"policies/{original_id}")))
+    for name, tensor in start.state_dict().items():
+        assert np.allclose(trained.state_dict()[name].numpy(), tensor.numpy()), name
+    with pytest.raises(ValueError, match=r"its actor_hidden is \(32, 32\), this policy's is \(64, 64\)"):
+        train_policy_row(db, store, wider_id)
+    with pytest.raises(RuntimeError, match="pretrained checkpoint 'pretrained/Missing' is gone"):
+        train_policy_row(db, store, gone_id)

@@ -60,6 +60,7 @@ episodes at every checkpoint of a run, other episodes than its training envs'.""
 
 # Fields that change the networks or their inputs: a resumed run must agree on them.
 _ARCH_FIELDS = ("task", "actor_hidden", "critic_hidden", "normalize_obs", "obs_clip", "num_envs")
+"""num_envs last: a fresh run that starts from another's weights (init_from) may use other envs."""
 
 
 @dataclass
@@ -92,7 +93,8 @@ def train_policy(
     If `run_dir` holds a checkpoint, training continues after its iteration with the saved weights,
     normaliser, optimiser state, lr and RNG states (the envs restart from a reset). `finished` are
     the frozen policies S of Alg. 1, used by the `diversity` variant. `init_from` (a checkpoint
-    folder) initialises the weights and normaliser of a fresh run, for fine-tuning.
+    folder of the same task and networks) initialises the weights and normaliser of a fresh run:
+    a fine-tune, or an original that starts from a pretrained policy.
 
     Metrics rows: iteration, total_iterations, global_step, variant, n_finished, task_reward and
     shaped_reward (mean per env step of the rollout), episode_return, episode_shaped_return,
@@ -137,7 +139,14 @@ def train_policy(
     if saved is not None:
         agent.load_state_dict(saved.agent.state_dict())
     elif init_from is not None:
-        agent.load_state_dict(load_checkpoint(init_from, with_optimizer=False).agent.state_dict())
+        start = load_checkpoint(init_from, with_optimizer=False)
+        for name in _ARCH_FIELDS[:-1]:  # the envs may differ in number; the networks may not
+            if getattr(start.config, name) != getattr(cfg, name):
+                raise ValueError(
+                    f"cannot start from {init_from}: its {name} is {getattr(start.config, name)!r}, "
+                    f"this policy's is {getattr(cfg, name)!r}"
+                )
+        agent.load_state_dict(start.agent.state_dict())
     agent.to(dev)
     optimizer = torch.optim.Adam(agent.parameters(), lr=lr, fused=True)  # fused: ~3x faster step on CPU
     if saved is not None and "optimizer" in saved.optim:
