@@ -59,6 +59,13 @@ def simulate(
 
     try:
         if server is not None:
+            if sim_config.pretrained:
+                raise fail(
+                    f"{config}: 'pretrained' is copied into the embedded server's artifact store; with "
+                    "--server copy the checkpoint into that server's store and name it in "
+                    "iteration.originals_from",
+                    code=2,
+                )
             admin_password = os.environ.get("DEXPREFS_ADMIN_PASSWORD")
             teacher_password = os.environ.get("DEXPREFS_TEACHER_PASSWORD")
             if not admin_password or not teacher_password:
@@ -66,6 +73,8 @@ def simulate(
             run(server.rstrip("/"), admin, admin_password, teacher_password)
         else:
             settings = load_settings()
+            if sim_config.pretrained:
+                sim_config.iteration["originals_from"] = _store_pretrained(sim_config.pretrained, settings)
             migrate()
             admin_name, admin_password, teacher_password = _simulation_accounts(settings)
             # SIGTERM unwinds like Ctrl-C, so the server and the workers started here stop too.
@@ -85,6 +94,27 @@ def simulate(
     except (SimulationError, ApiError, TeacherError, services.ServiceError) as exc:
         raise fail(str(exc)) from None
     console.print(f"wrote {out / 'summary.md'}, {out / 'summary.json'} and the plots")
+
+
+def _store_pretrained(folders: dict[str, Path], settings) -> dict[str, str]:  # type: ignore[no-untyped-def]
+    """Copy each task's checkpoint folder into the artifact store (once: the copy is named by a hash
+    of its weights, so a resumed run finds it) and return ``originals_from``."""
+    import hashlib
+    import shutil
+
+    from server.artifacts import ArtifactStore
+
+    store = ArtifactStore(settings.artifacts_dir)
+    names: dict[str, str] = {}
+    for task, folder in folders.items():
+        digest = hashlib.sha256((folder / "model.safetensors").read_bytes()).hexdigest()[:12]
+        relative = f"pretrained/{task}-{digest}"
+        if not store.path(relative).is_dir():
+            staging = store.path(f"pretrained/.{task}-{digest}-{os.getpid()}")
+            shutil.copytree(folder, staging)
+            staging.rename(store.path(relative))
+        names[task] = relative
+    return names
 
 
 def _simulation_accounts(settings) -> tuple[str, str, str]:  # type: ignore[no-untyped-def]

@@ -61,6 +61,27 @@ def _arms(path: Path, raw: object, iteration: dict[str, Any]) -> list[Arm]:
     return arms
 
 
+def _pretrained(path: Path, raw: object, iteration: dict[str, Any]) -> dict[str, Path]:
+    from server.artifacts import CHECKPOINT_FILES
+
+    if not isinstance(raw, dict) or not all(isinstance(v, str) for v in raw.values()):
+        raise SimulationError(f"{path}: 'pretrained' maps a task to a checkpoint folder (a string)")
+    folders: dict[str, Path] = {}
+    for task, folder in raw.items():
+        if task not in iteration.get("tasks", []):
+            raise SimulationError(f"{path}: pretrained.{task}: not one of iteration.tasks")
+        if "originals_from" in iteration:
+            raise SimulationError(f"{path}: pretrained and iteration.originals_from exclude each other")
+        resolved = (path.parent / folder).resolve()
+        missing = [name for name in CHECKPOINT_FILES if not (resolved / name).is_file()]
+        if missing:
+            raise SimulationError(
+                f"{path}: pretrained.{task}: {resolved} is not a policy checkpoint folder (no {', '.join(missing)})"
+            )
+        folders[task] = resolved
+    return folders
+
+
 @dataclass
 class SimulationConfig:
     """The file given to ``dexprefs simulate --config``: JSON or TOML."""
@@ -75,6 +96,10 @@ class SimulationConfig:
     iteration_timeout_s: float = 3600.0
     arms: list[Arm] = field(default_factory=list)
     """Baseline arms at equal budget (:class:`Arm`), run after each main iteration from 2 on."""
+    pretrained: dict[str, Path] = field(default_factory=dict)
+    """Per task, a policy checkpoint folder on this machine (relative to the config's folder) that
+    the originals start from: the embedded run copies it into the artifact store and names the
+    copy in the iteration's ``originals_from``."""
 
     @classmethod
     def load(cls, path: Path) -> SimulationConfig:
@@ -88,7 +113,15 @@ class SimulationConfig:
             raise SimulationError(
                 f"{path} is not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {exc}"
             ) from None
-        known = {"iteration", "teachers", "iterations", "evaluate", "iteration_timeout_s", "arms"}
+        known = {
+            "iteration",
+            "teachers",
+            "iterations",
+            "evaluate",
+            "iteration_timeout_s",
+            "arms",
+            "pretrained",
+        }
         unknown = sorted(set(data) - known)
         if unknown:
             raise SimulationError(
@@ -106,4 +139,5 @@ class SimulationConfig:
             evaluate=dict(data.get("evaluate", {})),
             iteration_timeout_s=float(data.get("iteration_timeout_s", 3600.0)),
             arms=_arms(path, data.get("arms", []), data["iteration"]),
+            pretrained=_pretrained(path, data.get("pretrained", {}), data["iteration"]),
         )

@@ -44,7 +44,11 @@ class Simulation:
     stats: dict[str, TeachStats] = field(default_factory=dict)
     trained_pairs: set[frozenset[int]] = field(default_factory=set)
 
-    def _wait(self, iteration_id: int, until: Callable[[dict[str, Any]], bool], what: str) -> dict[str, Any]:
+    def _wait(
+        self, iteration_id: int, until: Callable[[dict[str, Any]], bool], what: str, title: str
+    ) -> dict[str, Any]:
+        """Poll the iteration until ``until`` holds; ``title`` (e.g. ``task-only iteration 2``) leads
+        each progress line."""
         deadline = time.monotonic() + self.config.iteration_timeout_s
         last = ""
         while True:
@@ -54,7 +58,7 @@ class Simulation:
             if until(detail):
                 return detail
             active = next((p for p in detail["progress"] if p["state"] == "active"), None)
-            line = f"iteration {iteration_id}: {detail['phase']}" + (
+            line = f"{title} (id {iteration_id}): {detail['phase']}" + (
                 f" {active['current']}/{active['total']}" if active else ""
             )
             labels = sum(s.posted for s in self.stats.values())
@@ -161,14 +165,21 @@ class Simulation:
         else:
             self.say(f"{title}iteration {k} of {self.config.iterations}: id {iteration_id}, resumed")
         marks: dict[str, float] = {}
-        detail = self._wait(iteration_id, lambda d: d["phase"] in AFTER_RENDERING, "its trajectories")
+        detail = self._wait(
+            iteration_id, lambda d: d["phase"] in AFTER_RENDERING, "its trajectories", f"{title}iteration {k}"
+        )
         marks["to_labeling_s"] = time.monotonic() - started
         evaluation = None
         if parent_id is not None:
             evaluation = self.api.json(
                 "POST", f"/api/v1/iterations/{iteration_id}/evaluate", json=self.config.evaluate
             )
-        detail = self._wait(iteration_id, lambda d: d["status"] == "done", "its reward model")
+        detail = self._wait(
+            iteration_id,
+            lambda d: d["status"] == "done",
+            "its reward model" if arm is None else "done",
+            f"{title}iteration {k}",
+        )
         marks["to_done_s"] = time.monotonic() - started
         while True:
             report = self.api.json("GET", f"/api/v1/reports/{iteration_id}")

@@ -222,6 +222,55 @@ def test_arms_are_checked_when_the_config_loads(tmp_path) -> None:
     assert [(arm.name, arm.finetune) for arm in config.arms] == [("task-only", {"variant": "task"})]
 
 
+def test_pretrained_originals_are_checked_when_the_config_loads_and_copied_into_the_store_once(
+    tmp_path,
+) -> None:
+    from dexprefs.simulate_cli import _store_pretrained
+    from server.config import Settings
+
+    checkpoint = tmp_path / "run" / "checkpoints" / "iter_000600"
+    checkpoint.mkdir(parents=True)
+    for name, text in (
+        ("model.safetensors", "w"),
+        ("config.json", '{"task": "HandOver"}'),
+        ("state.json", "{}"),
+    ):
+        (checkpoint / name).write_text(text)
+    path = tmp_path / "sim.json"
+    base = {"iteration": {"tasks": ["HandOver"]}, "teachers": ["name=t,criterion=jerk"]}
+
+    def load(pretrained: object, iteration: dict | None = None) -> SimulationConfig:
+        path.write_text(
+            json.dumps(base | {"pretrained": pretrained} | ({"iteration": iteration} if iteration else {}))
+        )
+        return SimulationConfig.load(path)
+
+    with pytest.raises(SimulationError, match=r"pretrained.Pen: not one of iteration.tasks"):
+        load({"Pen": "run/checkpoints/iter_000600"})
+    with pytest.raises(
+        SimulationError, match=r"pretrained.HandOver: .*/run is not a policy checkpoint folder \(no model"
+    ):
+        load({"HandOver": "run"})
+    with pytest.raises(SimulationError, match="pretrained and iteration.originals_from exclude each other"):
+        load(
+            {"HandOver": "run/checkpoints/iter_000600"},
+            {"tasks": ["HandOver"], "originals_from": {"HandOver": "x"}},
+        )
+    with pytest.raises(SimulationError, match="'pretrained' maps a task"):
+        load(["run"])
+    config = load({"HandOver": "run/checkpoints/iter_000600"})  # relative to the config's folder
+    assert config.pretrained == {"HandOver": checkpoint.resolve()}
+
+    settings = Settings(data_dir=tmp_path / "data")
+    first = _store_pretrained(config.pretrained, settings)
+    assert list(first) == ["HandOver"] and first["HandOver"].startswith("pretrained/HandOver-")
+    copied = settings.artifacts_dir / first["HandOver"]
+    assert (copied / "config.json").read_text() == '{"task": "HandOver"}'
+    assert _store_pretrained(config.pretrained, settings) == first  # a resumed run reuses the copy
+    (checkpoint / "model.safetensors").write_text("other weights")
+    assert _store_pretrained(config.pretrained, settings) != first  # other weights, another copy
+
+
 class _ArmApi:
     """Answers what ``run`` asks of the API besides the iterations themselves: the main iterations'
     details (their RM) and the export of a main iteration finished before the kill."""
