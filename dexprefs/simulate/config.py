@@ -73,10 +73,22 @@ def _pretrained(path: Path, raw: object, iteration: dict[str, Any]) -> dict[str,
         if "originals_from" in iteration:
             raise SimulationError(f"{path}: pretrained and iteration.originals_from exclude each other")
         resolved = (path.parent / folder).resolve()
+        if (resolved / "checkpoints").is_dir():  # a `dexprefs train` run: its last complete checkpoint
+            complete = sorted(
+                c
+                for c in (resolved / "checkpoints").glob("iter_*")
+                if all((c / name).is_file() for name in CHECKPOINT_FILES)
+            )
+            if not complete:
+                raise SimulationError(
+                    f"{path}: pretrained.{task}: the run {resolved} has no complete checkpoint yet"
+                )
+            resolved = complete[-1]
         missing = [name for name in CHECKPOINT_FILES if not (resolved / name).is_file()]
         if missing:
             raise SimulationError(
-                f"{path}: pretrained.{task}: {resolved} is not a policy checkpoint folder (no {', '.join(missing)})"
+                f"{path}: pretrained.{task}: {resolved} is neither a `dexprefs train` run nor a policy "
+                f"checkpoint folder (no {', '.join(missing)})"
             )
         folders[task] = resolved
     return folders
@@ -97,8 +109,8 @@ class SimulationConfig:
     arms: list[Arm] = field(default_factory=list)
     """Baseline arms at equal budget (:class:`Arm`), run after each main iteration from 2 on."""
     pretrained: dict[str, Path] = field(default_factory=dict)
-    """Per task, a policy checkpoint folder on this machine (relative to the config's folder) that
-    the originals start from: the embedded run copies it into the artifact store and names the
+    """Per task, a policy checkpoint folder on this machine, or a ``dexprefs train`` run folder for
+    its last checkpoint (relative to the config's folder), that the originals start from: the embedded run copies it into the artifact store and names the
     copy in the iteration's ``originals_from``."""
 
     @classmethod

@@ -248,9 +248,11 @@ def test_pretrained_originals_are_checked_when_the_config_loads_and_copied_into_
     with pytest.raises(SimulationError, match=r"pretrained.Pen: not one of iteration.tasks"):
         load({"Pen": "run/checkpoints/iter_000600"})
     with pytest.raises(
-        SimulationError, match=r"pretrained.HandOver: .*/run is not a policy checkpoint folder \(no model"
+        SimulationError, match=r"pretrained.HandOver: .*/checkpoints is neither .* \(no model"
     ):
-        load({"HandOver": "run"})
+        load({"HandOver": "run/checkpoints"})
+    (tmp_path / "run" / "checkpoints" / "iter_000900").mkdir()  # a checkpoint still being written
+    assert load({"HandOver": "run"}).pretrained == {"HandOver": checkpoint.resolve()}  # a run: its last
     with pytest.raises(SimulationError, match="pretrained and iteration.originals_from exclude each other"):
         load(
             {"HandOver": "run/checkpoints/iter_000600"},
