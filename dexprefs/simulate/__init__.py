@@ -33,6 +33,7 @@ and ``run`` (``Simulation``, the loop itself).
 from dexprefs.simulate.client import Api, ExportedBatch, merge, read_export
 from dexprefs.simulate.config import SimulationConfig, SimulationError
 from dexprefs.simulate.measures import (
+    binomial_p_at_least,
     criterion_by_policy,
     criterion_by_set,
     heldout_accuracy,
@@ -55,6 +56,7 @@ __all__ = [
     "criterion_by_set",
     "heldout_accuracy",
     "merge",
+    "binomial_p_at_least",
     "preference_of",
     "read_export",
     "summary_line",

@@ -3,6 +3,7 @@ teacher's criterion, each teacher's preference, and each criterion per policy se
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -70,7 +71,21 @@ def preference_of(labels: list[dict[str, Any]], batch: ExportedBatch, labeler: s
         kind = batch.policies[batch.trajectories[preferred]["policy_id"]]["kind"]
         counts["original" if kind == "original" else "policy_rm"] += 1
     n = sum(counts.values())
-    return {"labels": n, **{k: (v / n if n else None) for k, v in counts.items()}}
+    decisive = counts["policy_rm"] + counts["original"]
+    return {
+        "labels": n,
+        **{k: (v / n if n else None) for k, v in counts.items()},
+        "decisive": decisive,
+        "p_one_sided": binomial_p_at_least(counts["policy_rm"], decisive) if decisive else None,
+    }
+
+
+def binomial_p_at_least(k: int, n: int) -> float:
+    """One-sided binomial test of the fine-tuned side against a fair coin on the decisive labels:
+    ``P(X >= k)`` for ``X ~ Binomial(n, 1/2)``, i.e. ``sum_{i=k}^{n} C(n, i) / 2^n`` (exact)."""
+    if not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
+    return float(sum(math.comb(n, i) for i in range(k, n + 1)) / 2**n)
 
 
 def criterion_by_set(batch: ExportedBatch, scores: dict[int, float]) -> list[dict[str, Any]]:

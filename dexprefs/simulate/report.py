@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from dexprefs.simulate.measures import binomial_p_at_least
+
 
 def _pct(x: float | None) -> str:
     return "–" if x is None else f"{100 * x:.1f} %"
@@ -138,6 +140,16 @@ def _arm_markdown(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _binomial_cells(row: dict[str, Any]) -> str:
+    """``decisive | p`` of a preference row given as fractions of ``labels``."""
+    labels = int(row.get("labels") or 0)
+    wins = round((row.get("policy_rm") or 0.0) * labels)
+    decisive = wins + round((row.get("original") or 0.0) * labels)
+    if not decisive:
+        return "0 | –"
+    return f"{decisive} | {binomial_p_at_least(wins, decisive):.2g}"
+
+
 def summary_markdown(summary: dict[str, Any]) -> str:
     lines = ["# Simulation summary", ""]
     lines += ["## Reward model held-out accuracy against each teacher's criterion (no noise)", ""]
@@ -159,8 +171,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         )
     lines += ["", "## Preference, Policy+RM vs Original (eval batch, all teachers)", ""]
     lines += [
-        "| iteration | task | seen | Policy+RM | Original | Not Sure | labels |",
-        "|---|---|---|---|---|---|---|",
+        "| iteration | task | seen | Policy+RM | Original | Not Sure | labels | decisive | p (one-sided) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in summary["iterations"]:
         pref = r["preference"]
@@ -168,14 +180,20 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             continue
         for row in pref["tasks"]:
             lines.append(
-                f"| {r['k']} | {row['task']} | {row['seen']} | {_pct(row['policy_rm'])} | {_pct(row['original'])} | {_pct(row['not_sure'])} | {row['labels']} |"
+                f"| {r['k']} | {row['task']} | {row['seen']} | {_pct(row['policy_rm'])} | {_pct(row['original'])} | "
+                f"{_pct(row['not_sure'])} | {row['labels']} | {_binomial_cells(row)} |"
             )
         for group in ("seen", "unseen", "total"):
             g = pref[group]
             if g["labels"]:
                 lines.append(
-                    f"| {r['k']} | **{group}** | | {_pct(g['policy_rm'])} | {_pct(g['original'])} | {_pct(g['not_sure'])} | {g['labels']} |"
+                    f"| {r['k']} | **{group}** | | {_pct(g['policy_rm'])} | {_pct(g['original'])} | "
+                    f"{_pct(g['not_sure'])} | {g['labels']} | {_binomial_cells(g)} |"
                 )
+    lines += [
+        "",
+        "p: the one-sided binomial test of Policy+RM against a fair coin on the decisive (not Not Sure) labels.",
+    ]
     lines += ["", "## Success rate (mean ± std over seeds)", ""]
     lines += ["| iteration | task | original | fine-tuned |", "|---|---|---|---|"]
     for r in summary["iterations"]:

@@ -12,6 +12,7 @@ from dexprefs.simulate import (
     ExportedBatch,
     SimulationConfig,
     SimulationError,
+    binomial_p_at_least,
     criterion_by_policy,
     criterion_by_set,
     heldout_accuracy,
@@ -73,7 +74,10 @@ def test_preference_resolves_the_preferred_trajectory_not_the_side() -> None:
         {"labeler": "t2", "preferred_trajectory_id": 5},
     ]
     mine = preference_of(labels, _batch(), "t1")
-    assert mine == {"labels": 4, "policy_rm": 0.5, "original": 0.25, "not_sure": 0.25}
+    assert mine == {
+        "labels": 4, "policy_rm": 0.5, "original": 0.25, "not_sure": 0.25,
+        "decisive": 3, "p_one_sided": 0.5,  # P(X >= 2), X ~ B(3, 1/2) = (3 + 1) / 8
+    }  # fmt: skip
     everyone = preference_of(labels, _batch(), None)
     assert everyone["labels"] == 5 and everyone["original"] == pytest.approx(0.4)
     assert preference_of([], _batch(), None) == {
@@ -81,7 +85,20 @@ def test_preference_resolves_the_preferred_trajectory_not_the_side() -> None:
         "policy_rm": None,
         "original": None,
         "not_sure": None,
+        "decisive": 0,
+        "p_one_sided": None,
     }
+
+
+def test_the_one_sided_binomial_p_is_exact_and_falls_with_more_decisive_wins() -> None:
+    assert binomial_p_at_least(0, 7) == 1.0
+    assert binomial_p_at_least(10, 10) == pytest.approx(2.0**-10)
+    assert binomial_p_at_least(8, 10) == pytest.approx((45 + 10 + 1) / 1024)
+    # 60 of 100 decisive labels for the fine-tuned side: p = 0.028; 55 of 100: p = 0.18.
+    assert binomial_p_at_least(60, 100) == pytest.approx(0.02844, abs=1e-4)
+    assert binomial_p_at_least(55, 100) > 0.05 > binomial_p_at_least(60, 100)
+    with pytest.raises(ValueError, match="need 0 <= k <= n"):
+        binomial_p_at_least(4, 3)
 
 
 def test_criterion_by_set_groups_by_task_kind_and_iteration() -> None:
