@@ -218,7 +218,10 @@ class Simulation:
             for p in everything.pairs
             if p["repeat_of_id"] is None and p["labels_count"] < p["labels_wanted"]
         ]
-        rm_id = report["reward_model"]["id"]
+        # An arm trains no RM: the one that fine-tuned it (and the main iteration) judges it.
+        rm_id = report["reward_model"]["id"] if report["reward_model"] else reward_model_id
+        if rm_id is None:
+            raise SimulationError(f"iteration {iteration_id} has no reward model to score its trajectories")
         rm_scores = trajectory_rm_scores(self._reward_model_dir(rm_id), everything.arrays)
         per_teacher: dict[str, Any] = {}
         for spec in self.teachers:
@@ -251,6 +254,7 @@ class Simulation:
             "pairs": len(everything.pairs),
             "unlabelled_pairs": unlabelled,
             "reward_model": report["reward_model"],
+            "scored_by_reward_model_id": rm_id,
             "preference": report["preference"],
             "success": report["success"],
             "teachers": per_teacher,
