@@ -124,7 +124,7 @@ def _arm_markdown(summary: dict[str, Any]) -> list[str]:
     if comparisons:
         lines += [
             "",
-            "The paper's objective against each arm on each teacher's criterion (higher is better):",
+            "The main chain's fine-tuning (its finetune config) against each arm on each teacher's criterion (higher is better):",
             "",
         ]
         lines += [
