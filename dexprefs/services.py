@@ -7,7 +7,9 @@ processes it starts import the server and the worker themselves.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -108,19 +110,24 @@ def spawn(
     log: Path | None = None,
     cwd: Path | None = None,
 ) -> Process:
-    """Start ``command``; with ``log``, its stdout and stderr are appended to that file (made
-    with its folder if missing), otherwise they are this process's own."""
+    """Start ``command`` as the leader of a new process group (so that :func:`stop` also reaches
+    what it starts, such as a worker's beat); with ``log``, its stdout and stderr are appended to
+    that file (made with its folder if missing), otherwise they are this process's own."""
     if log is None:
-        return subprocess.Popen(list(command), env=env, cwd=cwd)
+        return subprocess.Popen(list(command), env=env, cwd=cwd, start_new_session=True)
     log.parent.mkdir(parents=True, exist_ok=True)
     # The child holds its own copy of the descriptor, so this one can close at once.
     with open(log, "ab") as out:
-        return subprocess.Popen(list(command), env=env, cwd=cwd, stdout=out, stderr=subprocess.STDOUT)
+        return subprocess.Popen(
+            list(command), env=env, cwd=cwd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+        )
 
 
 def stop(*processes: subprocess.Popen[Any], grace: float = 30.0) -> None:
     """SIGTERM to every process still running, then SIGKILL to those that have not exited
-    ``grace`` seconds later; returns once all of them have exited."""
+    ``grace`` seconds later; then SIGKILL to whatever is left in each one's process group (a
+    worker killed during a long task leaves its beat child behind, which would go on sending
+    ticks). Returns once all of them have exited."""
     for process in processes:
         if process.poll() is None:
             process.terminate()
@@ -132,6 +139,13 @@ def stop(*processes: subprocess.Popen[Any], grace: float = 30.0) -> None:
             # A graceful stop can wait on open keep-alive connections or a running task.
             process.kill()
             process.wait()
+        _kill_group(process.pid)
+
+
+def _kill_group(leader: int) -> None:
+    """SIGKILL every process left in the group that ``leader`` (started by :func:`spawn`) led."""
+    with contextlib.suppress(ProcessLookupError, PermissionError):  # an empty group: all exited
+        os.killpg(leader, signal.SIGKILL)
 
 
 def answered_200(status: int) -> bool:

@@ -99,6 +99,33 @@ def test_launched_serves_the_api_and_a_worker_and_leaves_nothing_running(tmp_pat
         httpx.get(base_url + "/healthz", timeout=5)
 
 
+def test_stop_kills_a_process_that_ignores_sigterm_and_the_child_it_started(tmp_path):
+    import sys
+
+    # Like a worker inside a long task with its beat child: SIGTERM does not end it in time.
+    script = (
+        "import signal, subprocess, sys, time\n"
+        "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+        "child = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(300)'])\n"
+        "print(child.pid, flush=True)\n"
+        "time.sleep(300)\n"
+    )
+    log = tmp_path / "stubborn.log"
+    process = services.spawn([sys.executable, "-c", script], log=log)
+    deadline = time.monotonic() + 30
+    while not log.read_text().strip() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    child = int(log.read_text().split()[0])
+    assert _alive(child) and process.poll() is None
+    started = time.monotonic()
+    services.stop(process, grace=1.0)
+    assert time.monotonic() - started < 10 and process.returncode == -9
+    deadline = time.monotonic() + 10
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(child)  # its group went with it: no orphan
+
+
 def test_wait_healthy_fails_at_once_with_the_log_of_a_process_that_died(tmp_path):
     log = tmp_path / "api.log"
     port = services.free_port()

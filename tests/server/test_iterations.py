@@ -364,7 +364,7 @@ def test_disagreement_selection_needs_a_parent_that_trained_an_ensemble(client, 
     assert bad_share.status_code == 422 and "uniform_share" in bad_share.json()["detail"]
 
 
-@pytest.mark.parametrize(("name", "iterations"), [("study.json", 4), ("study-short.json", 3)])
+@pytest.mark.parametrize(("name", "iterations"), [("study.json", 4), ("study-short.json", 2)])
 def test_the_study_configs_are_valid_simulations_whose_fine_tuning_keeps_the_final_std(name, iterations):
     from pathlib import Path
 
