@@ -140,6 +140,10 @@ def _arm_markdown(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _number(value: float | None) -> str:
+    return "–" if value is None else f"{value:.3g}"
+
+
 def _binomial_cells(row: dict[str, Any]) -> str:
     """``decisive | p`` of a preference row given as fractions of ``labels``."""
     labels = int(row.get("labels") or 0)
@@ -200,6 +204,29 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         for row in r["success"]:
             o, f = row["original"], row["finetuned"]
             lines.append(f"| {r['k']} | {row['task']} | {_mean_std(o)} | {_mean_std(f)} |")
+    lines += ["", "## c_HF against the RM score per policy set (all labels on the iteration's pairs)", ""]
+    lines += [
+        "| iteration | task | set | c_HF | decisive comparisons | RM score |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in summary["iterations"]:
+        for row in r.get("consistency_sets", []):
+            lines.append(
+                f"| {r['k']} | {row['task']} | {row['kind']} | {_number(row['c_hf'])} | {row['comparisons']} | "
+                f"{_number(row['rm_score'])} |"
+            )
+    lines += [
+        "",
+        "## Diversity: mean pairwise distance between trajectories of different policies of a set",
+        "",
+    ]
+    lines += ["| iteration | task | set | distance | policies | trajectories |", "|---|---|---|---|---|---|"]
+    for r in summary["iterations"]:
+        for row in r.get("diversity", []):
+            lines.append(
+                f"| {r['k']} | {row['task']} | {row['kind']} | {_number(row['mean_pairwise_distance'])} | "
+                f"{row['policies']} | {row['trajectories']} |"
+            )
     lines += ["", "## Each teacher's criterion per policy set (higher = more human-like to that teacher)", ""]
     lines += [
         "| iteration | teacher | criterion | task | set | mean ± std | trajectories |",

@@ -257,6 +257,8 @@ class Simulation:
             "scored_by_reward_model_id": rm_id,
             "preference": report["preference"],
             "success": report["success"],
+            "consistency_sets": report["consistency_sets"],
+            "diversity": report["diversity"],
             "teachers": per_teacher,
         }
         (folder / "summary.json").write_text(json.dumps(record, indent=2))

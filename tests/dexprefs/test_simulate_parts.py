@@ -412,3 +412,39 @@ def test_arm_comparisons_give_the_difference_of_the_fine_tuned_sets_with_its_sta
     )
     assert c["se_policies"] == pytest.approx(seeds)
     assert arm_comparisons({"iterations": [], "arms": summary["arms"]}) == []
+
+
+def _summary_record(k: int) -> dict:
+    preference = {"labels": 200, "policy_rm": 0.3, "original": 0.1, "not_sure": 0.6}
+    return {
+        "k": k,
+        "labels": {"train": {"in": 500, "wanted": 500}, "eval": {"in": 200, "wanted": 200} if k > 1 else None},
+        "reward_model": {"id": 10 + k, "val_accuracy": 0.9},
+        "preference": {
+            "tasks": [preference | {"task": "HandOver", "seen": True}],
+            "seen": preference, "unseen": {"labels": 0}, "total": preference,
+        },
+        "success": [{"task": "HandOver", "original": {"mean": 0.7, "std": 0.1, "seeds": 3},
+                     "finetuned": {"mean": 0.68, "std": 0.05, "seeds": 3} if k > 1 else None}],
+        "consistency_sets": [{"task": "HandOver", "kind": "rm_finetuned", "c_hf": 0.5, "comparisons": 80, "rm_score": 0.0123}],
+        "diversity": [{"task": "HandOver", "kind": "original", "mean_pairwise_distance": 1.234, "policies": 3,
+                       "trajectories": 60}],
+        "teachers": {"t": {"criterion": "jerk", "rm_heldout_accuracy": 0.91, "rm_heldout_pairs": 99,
+                           "criterion_by_set": [], "criterion_by_policy": []}},
+        "wall_clock": {"to_labeling_s": 1.0, "to_done_s": 2.0, "to_evaluated_s": 3.0},
+        "jobs_busy_s": {},
+    }  # fmt: skip
+
+
+def test_summary_markdown_tables_the_binomial_test_c_hf_and_diversity() -> None:
+    from dexprefs.simulate import summary_markdown
+
+    text = summary_markdown({"teachers": {"t": {}}, "iterations": [_summary_record(1), _summary_record(2)], "arms": {}})
+    # 60 of 80 decisive labels (30 % and 10 % of 200) for the fine-tuned side.
+    p = f"{binomial_p_at_least(60, 80):.2g}"
+    assert f"| 2 | HandOver | True | 30.0 % | 10.0 % | 60.0 % | 200 | 80 | {p} |" in text
+    assert f"| 2 | **total** | | 30.0 % | 10.0 % | 60.0 % | 200 | 80 | {p} |" in text
+    assert "| 1 | HandOver | True |" not in text  # iteration 1 has no eval batch
+    assert "| 2 | HandOver | rm_finetuned | 0.5 | 80 | 0.0123 |" in text
+    assert "| 1 | HandOver | original | 1.23 | 3 | 60 |" in text
+    assert "| 2 | HandOver | 0.70 ± 0.10 (3) | 0.68 ± 0.05 (3) |" in text
