@@ -139,6 +139,21 @@ class Simulation:
         record = json.loads(path.read_text())
         return record if record.get("iteration_id") == iteration_id else None
 
+    def iteration_body(
+        self, parent_id: int | None, arm: Arm | None = None, reward_model_id: int | None = None
+    ) -> dict[str, Any]:
+        """The ``POST /api/v1/iterations`` body of an iteration: the config's, from scratch without
+        a parent; with one, without ``originals_from`` (pretrained checkpoints start originals
+        only); for an arm, under the arm's reward with ``reward_model_id`` and no RM of its own."""
+        body = dict(self.config.iteration)
+        if parent_id is None:
+            return body | {"from_scratch": True}
+        body.pop("originals_from", None)
+        body["parent_id"] = parent_id
+        if arm is not None:
+            body |= {"finetune": arm.finetune, "train_rm": False, "reward_model_id": reward_model_id}
+        return body
+
     def run_iteration(
         self,
         k: int,
@@ -155,10 +170,7 @@ class Simulation:
         started = time.monotonic()
         title = f"{arm.name} " if arm else ""
         if iteration_id is None:
-            body = dict(self.config.iteration)
-            body |= {"parent_id": parent_id} if parent_id is not None else {"from_scratch": True}
-            if arm is not None:
-                body |= {"finetune": arm.finetune, "train_rm": False, "reward_model_id": reward_model_id}
+            body = self.iteration_body(parent_id, arm, reward_model_id)
             iteration_id = int(self.api.json("POST", "/api/v1/iterations", json=body)["id"])
             self._record_started(k, iteration_id, arm)
             self.say(f"{title}iteration {k} of {self.config.iterations}: id {iteration_id}")

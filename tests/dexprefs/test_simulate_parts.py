@@ -439,7 +439,9 @@ def _summary_record(k: int) -> dict:
 def test_summary_markdown_tables_the_binomial_test_c_hf_and_diversity() -> None:
     from dexprefs.simulate import summary_markdown
 
-    text = summary_markdown({"teachers": {"t": {}}, "iterations": [_summary_record(1), _summary_record(2)], "arms": {}})
+    text = summary_markdown(
+        {"teachers": {"t": {}}, "iterations": [_summary_record(1), _summary_record(2)], "arms": {}}
+    )
     # 60 of 80 decisive labels (30 % and 10 % of 200) for the fine-tuned side.
     p = f"{binomial_p_at_least(60, 80):.2g}"
     assert f"| 2 | HandOver | True | 30.0 % | 10.0 % | 60.0 % | 200 | 80 | {p} |" in text
@@ -448,3 +450,21 @@ def test_summary_markdown_tables_the_binomial_test_c_hf_and_diversity() -> None:
     assert "| 2 | HandOver | rm_finetuned | 0.5 | 80 | 0.0123 |" in text
     assert "| 1 | HandOver | original | 1.23 | 3 | 60 |" in text
     assert "| 2 | HandOver | 0.70 ± 0.10 (3) | 0.68 ± 0.05 (3) |" in text
+
+
+def test_only_the_first_iteration_starts_from_the_pretrained_checkpoints(tmp_path) -> None:
+    from dexprefs.simulate import Simulation
+    from dexprefs.simulate.config import Arm
+
+    iteration = {"tasks": ["HandOver"], "originals_from": {"HandOver": "pretrained/HandOver-abc"}}
+    config = SimulationConfig(iteration=iteration, teachers=[])
+    sim = Simulation(api=None, base_url="", config=config, teachers=[], teacher_password="", out_dir=tmp_path)  # type: ignore[arg-type]
+    assert sim.iteration_body(None) == iteration | {"from_scratch": True}
+    later = sim.iteration_body(1)
+    assert later == {"tasks": ["HandOver"], "parent_id": 1}
+    arm = sim.iteration_body(3, Arm("task-only", {"variant": "task"}), reward_model_id=7)
+    assert arm == {
+        "tasks": ["HandOver"], "parent_id": 3, "finetune": {"variant": "task"}, "train_rm": False,
+        "reward_model_id": 7,
+    }  # fmt: skip
+    assert config.iteration == iteration  # the config itself is left as it was

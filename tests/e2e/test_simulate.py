@@ -1,51 +1,49 @@
-"""``dexprefs simulate`` end to end from a fresh database: a server and a worker process, an
-oracle teacher labelling through the HTTP API, two iterations with evaluation, a report folder.
+"""``dexprefs simulate`` end to end from a fresh database, from originals that solve HandOver: a
+server and a worker process, an oracle teacher labelling through the HTTP API, two iterations with
+evaluation, a report folder.
 
-Iteration 2 fine-tunes with the RM-only objective of the paper's ablation (eq. rm_obj2, `r_HF -
-beta * log(pi / pi_original)`, beta 1), not the paper's `r_task + 0.2 c r_HF`: with originals this
-far from converged, the task term moves the policies further than the RM does, and under it the
-fine-tuned set comes out worse on every criterion tried
-(docs/experiments/2026-12-14-loop-before-competent-originals/README.md).
-Without it, the RM's pull is what the criterion measures.
+The originals start from a competent HandOver policy (``competent_handover``: ``dexprefs train``
+with the ``cpu`` preset and the success bonus, cached under ``tests/artifacts/``), and iteration 2
+fine-tunes them with the paper's objective, ``r_task + 0.2 c r_HF`` (eq. rm_obj1). The config is
+``docs/results/acceptance.json``; the test names the cached run as its ``pretrained`` originals.
 
 The teacher's criterion is finger spread (neighbouring fingers' flexion apart, less is better), a
-property of posture: the mean actions set it (they are position targets), so a policy can change
-it within 100 iterations, and the RM learns it from sampled rollouts. Joint-limit margin moves as
-reliably, but at this budget its first RM's held-out accuracy (78.7-79.4 %) stays under the 80 %
-asserted below; action magnitude and jerk are mostly the exploration noise, which PPO moves
-slowly.
+property of posture: the mean actions set it (they are position targets), so a fine-tune of 100
+PPO iterations can change it, and the RM learns it from deterministic rollouts of three policies.
 """
 
 from __future__ import annotations
 
+import csv
+import hashlib
 import json
 import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from tests.conftest import ROOT
 
-SMOKE = json.loads((ROOT / "docs" / "results" / "smoke.json").read_text())
-"""The smallest loop (`dexprefs simulate --config docs/results/smoke.json`): 3 tiny originals
-(10 PPO iterations, so they fail the task but differ), 10 sampled rollouts each, 240 pairs a
-batch, an RM of 1000 steps at batch 512, and a fine-tune of 100 iterations with eq. rm_obj2 at
-beta 1 (at beta 20 nothing moves)."""
-TINY = SMOKE["iteration"]
-CRITERION = SMOKE["teachers"][0].split("criterion=")[1]
+ACCEPTANCE = json.loads((ROOT / "docs" / "results" / "acceptance.json").read_text())
+LOOP = ACCEPTANCE["iteration"]
+CRITERION = ACCEPTANCE["teachers"][0].split("criterion=")[1]
+
+COMPETENT_RUN = [
+    "--task", "HandOver", "--env-steps", "500000", "--preset", "cpu", "--seed", "2",
+    "--set", "success_bonus=1.0", "--eval-every", "50000", "--eval-episodes", "32",
+]  # fmt: skip
+"""The fixture's policy: seed 2 of the `cpu` preset with the success bonus takes off near 0.25M
+env steps on HandOver (docs/ppo.md); 0.5M take about 5 minutes on 2 cores."""
+COMPETENT_SUCCESS = 0.4
+"""The fixture's last recorded evaluation (32 deterministic episodes) must reach this, or the test
+would not start from originals that succeed."""
 
 
-def _report(out, k):
-    return json.loads((out / f"iteration-{k}" / "report.json").read_text())
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(780)
-def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
-    config = ROOT / "docs" / "results" / "smoke.json"
-    env = {k: v for k, v in os.environ.items() if not k.startswith("DEXPREFS_")} | {
+def _child_env(tmp_path: Path) -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if not k.startswith("DEXPREFS_")} | {
         "DEXPREFS_DATA_DIR": str(tmp_path / "data"),  # the simulation's accounts file
         "DEXPREFS_DATABASE_URL": f"sqlite:///{tmp_path / 'dexprefs.sqlite'}",
         "DEXPREFS_BROKER_URL": f"sqla+sqlite:///{tmp_path / 'broker.sqlite'}",
@@ -54,21 +52,63 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
         # Two threads: the RM's 512-wide layers train about 1.5 times as fast as on one (2 cores).
         "DEXPREFS_TORCH_THREADS": "2",
     }
-    out = tmp_path / "report"
-    command = [sys.executable, "-m", "dexprefs.cli", "simulate", "--config", str(config), "--out", str(out)]
-    # The 720 s limit leaves room over the ~405 s the smoke loop takes alone on 2 cores.
+
+
+def _run(command: list[str], env: dict[str, str], timeout: float, what: str) -> subprocess.CompletedProcess[str]:
     # Its own session, so that a timeout also stops the server and the workers it started.
     process = subprocess.Popen(
         command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
     )  # fmt: skip
     try:
-        _, stderr = process.communicate(timeout=720)
+        _, stderr = process.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         os.killpg(process.pid, signal.SIGKILL)
         _, stderr = process.communicate(timeout=60)
-        pytest.fail("dexprefs simulate took over 720 s:\n" + stderr[-3000:])
-    run = subprocess.CompletedProcess(command, process.returncode, "", stderr)
+        pytest.fail(f"{what} took over {timeout:g} s:\n" + stderr[-3000:])
+    return subprocess.CompletedProcess(command, process.returncode, "", stderr)
+
+
+def _evaluations(run_dir: Path) -> list[dict[str, str]]:
+    if not (run_dir / "curve.csv").exists():
+        return []
+    with open(run_dir / "curve.csv") as fh:
+        return [row for row in csv.DictReader(fh) if row["eval_success_rate"]]
+
+
+@pytest.fixture(scope="session")
+def competent_handover(tmp_path_factory) -> Path:
+    """The best recorded checkpoint of a HandOver run, trained by ``dexprefs train`` once and kept
+    under ``tests/artifacts/`` (named by its command, so another recipe trains anew). The best, not
+    the last: just after take-off the recorded evaluations of one run swing (0.16-0.75 over its last
+    0.2M env steps here)."""
+    key = hashlib.sha256(json.dumps(COMPETENT_RUN).encode()).hexdigest()[:12]
+    run_dir = ROOT / "tests" / "artifacts" / f"competent-handover-{key}"
+    evaluations = _evaluations(run_dir)
+    if not evaluations or int(evaluations[-1]["global_step"]) < 500_000:  # a run cut short resumes
+        env = _child_env(tmp_path_factory.mktemp("competent")) | {"DEXPREFS_TORCH_THREADS": "1"}
+        command = [sys.executable, "-m", "dexprefs.cli", "train", *COMPETENT_RUN, "--out", str(run_dir)]
+        run = _run(command, env, 900, "training the competent HandOver policy")
+        assert run.returncode == 0, run.stderr[-4000:]
+        evaluations = _evaluations(run_dir)
+    best = max(reversed(evaluations), key=lambda row: float(row["eval_success_rate"]))
+    assert float(best["eval_success_rate"]) >= COMPETENT_SUCCESS, evaluations
+    return run_dir / "checkpoints" / f"iter_{int(best['iteration']):06d}"
+
+
+def _report(out, k):
+    return json.loads((out / f"iteration-{k}" / "report.json").read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_simulate_fine_tunes_competent_originals_with_the_papers_objective(tmp_path, competent_handover):
+    config = tmp_path / "acceptance.json"
+    config.write_text(json.dumps(ACCEPTANCE | {"pretrained": {"HandOver": str(competent_handover)}}))
+    out = tmp_path / "report"
+    command = [sys.executable, "-m", "dexprefs.cli", "simulate", "--config", str(config), "--out", str(out)]
+    # The limit leaves room over the ~N s the loop takes alone on 2 cores.
+    run = _run(command, _child_env(tmp_path), 840, "dexprefs simulate")
     logs = "".join(p.read_text()[-3000:] for p in (out / "logs").glob("*.log")) if out.exists() else ""
     assert run.returncode == 0, run.stderr[-4000:] + logs
 
@@ -78,49 +118,38 @@ def test_simulate_two_iterations_from_a_fresh_database(tmp_path):
     for record in (first, second):
         # Every pair that was served got its label, through the API, from the teacher.
         assert record["unlabelled_pairs"] == []
-        assert (
-            record["labels"]["train"]["in"] == record["labels"]["train"]["wanted"] == TINY["pairs_per_batch"]
-        )
+        assert record["labels"]["train"]["in"] == record["labels"]["train"]["wanted"] == LOOP["pairs_per_batch"]
         assert record["reward_model"]["status"] == "ready"
         assert record["teachers"]["oracle"]["rm_heldout_pairs"] >= 20
+        assert record["teachers"]["oracle"]["rm_heldout_accuracy"] > RM_ACCURACY, record["teachers"]["oracle"]
     assert first["reward_model"]["id"] != second["reward_model"]["id"]
-    # Each RM learned the teacher's criterion on pairs it never saw labelled, within-policy pairs
-    # included; the second is also judged on the fine-tuned trajectories and their pairs with the
-    # originals. 0.8 sits under the smoke config's 85-91 % (RM 1, 195 held-out pairs) and 84-88 %
-    # (RM 2, 1290) at its 240 pairs a batch; with 120 pairs RM 2 gives 78-82 %.
-    for record in (first, second):
-        assert record["teachers"]["oracle"]["rm_heldout_accuracy"] > 0.8, record["teachers"]["oracle"]
     assert first["labels"]["eval"] is None  # iteration 1 trained originals only
     evaluated = second["labels"]["eval"]
     assert evaluated["in"] == evaluated["wanted"] > 0
     assert second["preference"]["total"]["labels"] == evaluated["in"]
 
-    # The criterion is measured for both policy sets of every task, from the exported arrays.
+    # The originals started from the competent policy and still succeed; the paper's objective
+    # keeps that success (a fall of at most 0.1) ...
+    (success,) = second["success"]
+    assert success["original"]["mean"] >= COMPETENT_SUCCESS - 0.15, success
+    assert success["finetuned"]["mean"] >= success["original"]["mean"] - 0.1, success
+    # ... while moving the policies toward what the teacher prefers, by the hidden criterion on the
+    # exported arrays: the fine-tuned set's mean against the originals'.
     by_set = {(r["task"], r["kind"]): r for r in second["teachers"]["oracle"]["criterion_by_set"]}
-    for task in TINY["tasks"]:
-        assert (
-            by_set[(task, "rm_finetuned")]["trajectories"]
-            == by_set[(task, "original")]["trajectories"]
-            == 3 * TINY["rollouts_per_checkpoint"]
-        )
-    # The RM moved the policies toward what the teacher prefers, measured by the hidden criterion
-    # on the exported arrays. The set means are compared, not single policies: a set's mean rises
-    # by 0.0005-0.0008 (from -0.0055 to -0.0060), while a single policy can fall by up to 0.0001.
-    for task in TINY["tasks"]:
-        assert by_set[(task, "rm_finetuned")]["mean"] > by_set[(task, "original")]["mean"], by_set
+    finetuned, original = by_set[("HandOver", "rm_finetuned")], by_set[("HandOver", "original")]
+    assert finetuned["trajectories"] == original["trajectories"] == 3 * LOOP["rollouts_per_checkpoint"]
+    assert finetuned["mean"] > original["mean"], by_set
     # Each fine-tuned policy is reported against the original it started from.
     per_policy = {r["policy_id"]: r for r in second["teachers"]["oracle"]["criterion_by_policy"]}
     children = [r for r in per_policy.values() if r["kind"] == "rm_finetuned"]
-    assert len(children) == TINY["seeds_per_task"] * len(TINY["tasks"])
+    assert len(children) == LOOP["seeds_per_task"]
     assert all(per_policy[c["parent_id"]]["kind"] == "original" for c in children)
     # The compare-with-parent pairs gave the originals comparisons against the fine-tuned set.
     assert any(r["kind"] == "original" and r["comparisons"] > 0 for r in _report(out, 2)["consistency_sets"])
 
     for name in ("summary.md", "rm_accuracy.png", "preference.png", "criteria.png"):
         assert (out / name).stat().st_size > 0, name
-    assert (out / "iteration-2" / "report.json").exists()
     assert "Policy+RM" in (out / "summary.md").read_text()
-    # ... and summary.md lists each of them beside its parent.
     table = (out / "summary.md").read_text().split("against the policy each started from")[1]
     for child in children:
         assert f"| {child['policy_id']} (rm_finetuned) | {child['parent_id']} |" in table, table

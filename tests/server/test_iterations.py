@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import uuid
 
 import pytest
@@ -392,3 +393,19 @@ def test_the_study_configs_are_valid_simulations_whose_fine_tuning_keeps_the_fin
         "task-only": {"variant": "task"}, "rm-only": {"variant": "kl_ablation", "beta": 20.0},
         "effort": {"variant": "reward_engineering"},
     })  # fmt: skip
+
+
+def test_the_smoke_and_acceptance_configs_are_valid_iterations():
+    from pathlib import Path
+
+    from dexprefs.simulate import SimulationConfig
+    from server.schemas.iterations import IterationCreate
+
+    results = Path(__file__).resolve().parents[2] / "docs" / "results"
+    smoke = SimulationConfig.load(results / "smoke.json")
+    IterationCreate.model_validate(smoke.iteration)
+    acceptance = json.loads((results / "acceptance.json").read_text())
+    body = IterationCreate.model_validate(acceptance["iteration"])
+    # Its pretrained run is trained first (README); the test names the one its fixture trains.
+    assert acceptance["pretrained"] == {"HandOver": "../../runs/competent-handover"}
+    assert body.finetune == {"alpha": 0.2} and body.tasks == ["HandOver"]  # the paper's objective
