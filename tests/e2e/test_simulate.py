@@ -41,6 +41,11 @@ COMPETENT_SUCCESS = 0.4
 """The fixture's last recorded evaluation (32 deterministic episodes) must reach this, or the test
 would not start from originals that succeed."""
 
+RM_ACCURACY = 0.6
+"""Each RM's held-out accuracy against the teacher's noiseless criterion must beat this; with
+deterministic rollouts of three nearly equal policies the pairs differ less than the smoke
+loop's, and its first RM scores 70.8 % (195 held-out pairs)."""
+
 
 def _child_env(tmp_path: Path) -> dict[str, str]:
     return {k: v for k, v in os.environ.items() if not k.startswith("DEXPREFS_")} | {
@@ -54,7 +59,9 @@ def _child_env(tmp_path: Path) -> dict[str, str]:
     }
 
 
-def _run(command: list[str], env: dict[str, str], timeout: float, what: str) -> subprocess.CompletedProcess[str]:
+def _run(
+    command: list[str], env: dict[str, str], timeout: float, what: str
+) -> subprocess.CompletedProcess[str]:
     # Its own session, so that a timeout also stops the server and the workers it started.
     process = subprocess.Popen(
         command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -118,7 +125,9 @@ def test_simulate_fine_tunes_competent_originals_with_the_papers_objective(tmp_p
     for record in (first, second):
         # Every pair that was served got its label, through the API, from the teacher.
         assert record["unlabelled_pairs"] == []
-        assert record["labels"]["train"]["in"] == record["labels"]["train"]["wanted"] == LOOP["pairs_per_batch"]
+        assert (
+            record["labels"]["train"]["in"] == record["labels"]["train"]["wanted"] == LOOP["pairs_per_batch"]
+        )
         assert record["reward_model"]["status"] == "ready"
         assert record["teachers"]["oracle"]["rm_heldout_pairs"] >= 20
         assert record["teachers"]["oracle"]["rm_heldout_accuracy"] > RM_ACCURACY, record["teachers"]["oracle"]
