@@ -212,6 +212,29 @@ def test_init_from_a_checkpoint_starts_a_new_run_from_its_weights(tmp_path: Path
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_init_optimizer_continues_the_starting_checkpoints_adam_moments(tmp_path: Path, toy_factory) -> None:  # type: ignore[no-untyped-def]
+    from worker.training.ppo.checkpoints import load_checkpoint
+
+    first = train_policy(tiny(total_iterations=2), tmp_path / "a", env_factory=toy_factory)
+    start = load_checkpoint(first.checkpoints[-1]).optim["optimizer"]["state"]
+
+    def steps_and_moment(run: str, **overrides: Any) -> tuple[float, torch.Tensor]:
+        result = train_policy(
+            tiny(total_iterations=1, **overrides), tmp_path / run, env_factory=toy_factory,
+            init_from=first.checkpoints[-1],
+        )  # fmt: skip
+        state = load_checkpoint(result.checkpoints[-1]).optim["optimizer"]["state"][0]
+        return float(state["step"]), state["exp_avg_sq"]
+
+    cfg = tiny()
+    per_iteration = cfg.num_epochs * cfg.num_minibatches
+    fresh_steps, fresh_moment = steps_and_moment("fresh")
+    taken_steps, taken_moment = steps_and_moment("taken", init_optimizer=True)
+    assert fresh_steps == per_iteration
+    assert taken_steps == float(start[0]["step"]) + per_iteration
+    assert not torch.allclose(fresh_moment, taken_moment)
+
+
 def test_adaptive_lr_stays_in_bounds_and_kl_is_reported(tmp_path: Path, toy_factory) -> None:  # type: ignore[no-untyped-def]
     res = train_policy(tiny(total_iterations=8), tmp_path, env_factory=toy_factory)
     lrs = [m["lr"] for m in res.metrics]

@@ -77,6 +77,11 @@ class PPOConfig:
     anneal_lr: bool = False
     """With a fixed lr (`adaptive_lr=False`): lr falls linearly from `learning_rate` at the first
     iteration to 0 after the last, so a fixed budget ends on small, settling steps."""
+    init_optimizer: bool = False
+    """A fresh run that starts from a checkpoint (a fine-tune, or an original from
+    ``originals_from``) also takes that checkpoint's Adam moments, so that it continues the
+    optimiser instead of taking a fresh Adam's first steps, which move every weight by about the
+    lr whatever its gradient."""
     lr_min: float = 1e-5
     """Lower bound of the adaptive lr."""
     lr_max: float = 1e-2

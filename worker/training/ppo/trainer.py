@@ -149,6 +149,11 @@ def train_policy(
         agent.load_state_dict(start.agent.state_dict())
     agent.to(dev)
     optimizer = torch.optim.Adam(agent.parameters(), lr=lr, fused=True)  # fused: ~3x faster step on CPU
+    if saved is None and init_from is not None and cfg.init_optimizer:
+        bundle = load_checkpoint(init_from).optim
+        if "optimizer" not in bundle:
+            raise ValueError(f"cannot take the optimiser of {init_from}: it saved none (init_optimizer)")
+        optimizer.load_state_dict(bundle["optimizer"])
     if saved is not None and "optimizer" in saved.optim:
         optimizer.load_state_dict(saved.optim["optimizer"])
         torch.set_rng_state(saved.optim["torch_rng"])
