@@ -10,6 +10,11 @@ fine-tunes them with the paper's objective, ``r_task + 0.2 c r_HF`` (eq. rm_obj1
 The teacher's criterion is finger spread (neighbouring fingers' flexion apart, less is better), a
 property of posture: the mean actions set it (they are position targets), so a fine-tune of 100
 PPO iterations can change it, and the RM learns it from deterministic rollouts of three policies.
+
+The originals train 10 iterations at lr 1e-5 from the pretrained checkpoint, so that they stay the
+policy that succeeds; the fine-tune runs 100 iterations at lr 3e-5. At 1e-4 a fresh Adam's first
+steps cost success: in one run the fine-tuned set fell from 0.67 to 0.45 (criterion -0.0374 to
+-0.0343); at 3e-5 it went from 0.67 to 0.72 (criterion -0.0374 to -0.0355, every policy better).
 """
 
 from __future__ import annotations
@@ -42,9 +47,9 @@ COMPETENT_SUCCESS = 0.4
 would not start from originals that succeed."""
 
 RM_ACCURACY = 0.6
-"""Each RM's held-out accuracy against the teacher's noiseless criterion must beat this; with
-deterministic rollouts of three nearly equal policies the pairs differ less than the smoke
-loop's, and its first RM scores 70.8 % (195 held-out pairs)."""
+"""Each RM's held-out accuracy against the teacher's noiseless criterion must beat this. The
+deterministic rollouts of three nearly equal policies differ less than the smoke loop's: the first
+RM scored 70.8 % and 78.5 % in two runs (195 held-out pairs), the second 80.9 % (1290)."""
 
 
 def _child_env(tmp_path: Path) -> dict[str, str]:
@@ -114,8 +119,8 @@ def test_simulate_fine_tunes_competent_originals_with_the_papers_objective(tmp_p
     config.write_text(json.dumps(ACCEPTANCE | {"pretrained": {"HandOver": str(competent_handover)}}))
     out = tmp_path / "report"
     command = [sys.executable, "-m", "dexprefs.cli", "simulate", "--config", str(config), "--out", str(out)]
-    # The limit leaves room over the ~N s the loop takes alone on 2 cores.
-    run = _run(command, _child_env(tmp_path), 840, "dexprefs simulate")
+    # The loop took 20-23 minutes beside three other studies on the 2 cores; alone, well under the limit.
+    run = _run(command, _child_env(tmp_path), 1020, "dexprefs simulate")
     logs = "".join(p.read_text()[-3000:] for p in (out / "logs").glob("*.log")) if out.exists() else ""
     assert run.returncode == 0, run.stderr[-4000:] + logs
 
