@@ -208,6 +208,8 @@ def iteration_report(session: Session, iteration_id: int) -> IterationReport:
     train = repo.train_batch_of(session, iteration.id)
     if train is not None:
         train_count = _count(*repo.label_counts(session, train.id))
+    elif not config.get("train_rm", True):  # an arm makes no train batch and wants no train labels
+        train_count = _count(0, 0)
     else:
         train_count = _count(0, int(config.get("pairs_per_batch", 0)) * int(config.get("labels_per_pair", 1)))
     eval_batches = repo.batches_of(session, iteration.id, BatchPurpose.eval)

@@ -143,6 +143,15 @@ def test_report_of_a_first_iteration_and_errors(client, admin, db, settings, mak
     assert report["preference"]["seen"]["labels"] == 0 and report["preference"]["unseen"]["policy_rm"] is None
     assert client.get("/api/v1/reports/999", headers=admin.headers).status_code == 404
     assert client.get(f"/api/v1/reports/{loop.it1}", headers=make_user("labeler").headers).status_code == 403
+    with db.session() as session:  # an arm (train_rm false) makes no train batch and wants no labels
+        arm = Iteration(
+            index=9, parent_id=loop.it1, status="done", phase="done",
+            config={"tasks": ["HandOver"], "pairs_per_batch": 5, "train_rm": False},
+        )  # fmt: skip
+        session.add(arm)
+        session.commit()
+        arm_id = arm.id
+    assert _report(client, admin, arm_id)["labels"]["train"] == {"in": 0, "wanted": 0}
 
 
 # --- dexprefs report ID -----------------------------------------------------------------------------
