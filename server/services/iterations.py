@@ -151,7 +151,12 @@ def _check_originals_from(settings: Settings, body: IterationCreate, parent: Ite
             folder = store.path(relative)
         except UnsafePathError as exc:
             raise Invalid(f"{field}: {exc}") from None
-        missing = [name for name in CHECKPOINT_FILES if not (folder / name).is_file()]
+        try:
+            missing = [name for name in CHECKPOINT_FILES if not (folder / name).is_file()]
+        except OSError as exc:  # e.g. a name longer than the file system allows
+            raise Invalid(
+                f"{field}: {relative[:80]!r} cannot be read in the artifact store: {exc.strerror}"
+            ) from None
         if missing:
             raise Invalid(
                 f"{field}: {relative!r} is not a policy checkpoint folder in the artifact store "

@@ -100,7 +100,7 @@ def test_the_iteration_page_shows_progress_and_the_report(live_server, db, setti
     page.goto(f"{live_server.url}/admin/iterations/{built.parent_id}")
     page.click("#evaluate")
     expect(page.locator("#evaluate-result")).to_contain_text("409: iteration")
-    expect(page.locator("#evaluate-result")).to_contain_text("no rm_finetuned policies")
+    expect(page.locator("#evaluate-result")).to_contain_text("has no fine-tuned policies")
     shot(page, "admin-iteration-first")
 
 

@@ -42,6 +42,7 @@ def test_pretrained_originals_need_a_checkpoint_of_the_task_in_the_store(client,
         "originals_from.HandOver: 'pretrained/Pen' is a policy of 'Pen', not 'HandOver'"
     )
     assert "originals_from.HandOver: a path of 1-500" in refused({"HandOver": ""})
+    assert "cannot be read in the artifact store: File name too long" in refused({"HandOver": "x" * 300})
 
     accepted = post(BODY | {"originals_from": {"HandOver": "pretrained/HandOver"}})
     assert accepted.status_code == 202, accepted.text
