@@ -6,8 +6,6 @@ import dataclasses
 import json
 import uuid
 
-import pytest
-
 from server.db.models import Iteration
 from server.schemas.iterations import FINETUNE_FIELDS, PPO_FIELDS, PPO_PRESETS, RM_FIELDS
 
@@ -200,7 +198,6 @@ def test_launch_read_and_cancel(client, admin):
 def test_the_status_enums_are_what_the_rest_schema_and_the_rows_say():
     """``IterationPublic.status`` lists the values of ``IterationStatus``; both enums are ``str``
     enums, so a status formats, compares and serialises as its plain value."""
-    import json
     import typing
 
     from server.db.models import IterationStatus, RewardModelStatus
@@ -291,7 +288,6 @@ def test_the_admin_page_shows_iterations_with_progress_bars(client, make_user):
 
 
 def test_the_competent_originals_config_is_a_valid_iteration():
-    import json
     from pathlib import Path
 
     from server.schemas.iterations import IterationCreate
@@ -363,49 +359,3 @@ def test_disagreement_selection_needs_a_parent_that_trained_an_ensemble(client, 
     assert detail["config"]["pair_selection"] == "disagreement" and detail["config"]["uniform_share"] == 0.25
     bad_share = client.post("/api/v1/iterations", headers=admin.headers, json=asked | {"uniform_share": 1.5})
     assert bad_share.status_code == 422 and "uniform_share" in bad_share.json()["detail"]
-
-
-@pytest.mark.parametrize(("name", "iterations"), [("study.json", 4), ("study-short.json", 2)])
-def test_the_study_configs_are_valid_simulations_whose_fine_tuning_keeps_the_final_std(name, iterations):
-    from pathlib import Path
-
-    from dexprefs.simulate import SimulationConfig
-    from server.schemas.iterations import IterationCreate
-    from worker.orchestrator import finetune_ppo_config
-    from worker.training.ppo.config import config_for_task
-
-    path = Path(__file__).resolve().parents[2] / "docs" / "results" / name
-    study = SimulationConfig.load(path)
-    body = IterationCreate.model_validate(study.iteration)
-    originals = config_for_task(body.tasks[0], **body.ppo, seed=0)
-    assert (originals.variant, originals.final_noise_std, originals.success_bonus) == ("diversity", 0.1, 1.0)
-    merged = finetune_ppo_config(body.ppo, body.finetune_ppo)
-    assert "env_steps" in merged and merged["env_steps"] == body.finetune_ppo["env_steps"]
-    finetune = config_for_task(body.tasks[0], **merged, seed=0)
-    # A schedule restarts at init_noise_std: the fine-tune must start where the originals ended.
-    assert finetune.init_noise_std == finetune.final_noise_std == originals.final_noise_std
-    assert finetune.total_iterations < originals.total_iterations and study.iterations == iterations
-    assert len(study.teachers) == 2 and body.finetune == {"alpha": 0.2}
-    # The paper's baselines at equal budget, when the study runs them: task reward only, the
-    # RM-only objective at the paper's beta and reward engineering (actuator effort).
-    arms = {arm.name: arm.finetune for arm in study.arms}
-    assert arms in ({}, {
-        "task-only": {"variant": "task"}, "rm-only": {"variant": "kl_ablation", "beta": 20.0},
-        "effort": {"variant": "reward_engineering"},
-    })  # fmt: skip
-
-
-def test_the_smoke_and_acceptance_configs_are_valid_iterations():
-    from pathlib import Path
-
-    from dexprefs.simulate import SimulationConfig
-    from server.schemas.iterations import IterationCreate
-
-    results = Path(__file__).resolve().parents[2] / "docs" / "results"
-    smoke = SimulationConfig.load(results / "smoke.json")
-    IterationCreate.model_validate(smoke.iteration)
-    acceptance = json.loads((results / "acceptance.json").read_text())
-    body = IterationCreate.model_validate(acceptance["iteration"])
-    # Its pretrained run is trained first (README); the test names the one its fixture trains.
-    assert acceptance["pretrained"] == {"HandOver": "../../runs/competent-handover"}
-    assert body.finetune == {"alpha": 0.2} and body.tasks == ["HandOver"]  # the paper's objective

@@ -1,0 +1,54 @@
+"""The simulation configs under docs/results/: each is a valid iteration (and simulation) with the
+settings its page states."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+
+@pytest.mark.parametrize(("name", "iterations"), [("study.json", 4), ("study-short.json", 2)])
+def test_the_study_configs_are_valid_simulations_whose_fine_tuning_keeps_the_final_std(name, iterations):
+    from pathlib import Path
+
+    from dexprefs.simulate import SimulationConfig
+    from server.schemas.iterations import IterationCreate
+    from worker.orchestrator import finetune_ppo_config
+    from worker.training.ppo.config import config_for_task
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "results" / name
+    study = SimulationConfig.load(path)
+    body = IterationCreate.model_validate(study.iteration)
+    originals = config_for_task(body.tasks[0], **body.ppo, seed=0)
+    assert (originals.variant, originals.final_noise_std, originals.success_bonus) == ("diversity", 0.1, 1.0)
+    merged = finetune_ppo_config(body.ppo, body.finetune_ppo)
+    assert "env_steps" in merged and merged["env_steps"] == body.finetune_ppo["env_steps"]
+    finetune = config_for_task(body.tasks[0], **merged, seed=0)
+    # A schedule restarts at init_noise_std: the fine-tune must start where the originals ended.
+    assert finetune.init_noise_std == finetune.final_noise_std == originals.final_noise_std
+    assert finetune.total_iterations < originals.total_iterations and study.iterations == iterations
+    assert len(study.teachers) == 2 and body.finetune == {"alpha": 0.2}
+    # The paper's baselines at equal budget, when the study runs them: task reward only, the
+    # RM-only objective at the paper's beta and reward engineering (actuator effort).
+    arms = {arm.name: arm.finetune for arm in study.arms}
+    assert arms in ({}, {
+        "task-only": {"variant": "task"}, "rm-only": {"variant": "kl_ablation", "beta": 20.0},
+        "effort": {"variant": "reward_engineering"},
+    })  # fmt: skip
+
+
+def test_the_smoke_and_acceptance_configs_are_valid_iterations():
+    from pathlib import Path
+
+    from dexprefs.simulate import SimulationConfig
+    from server.schemas.iterations import IterationCreate
+
+    results = Path(__file__).resolve().parents[2] / "docs" / "results"
+    smoke = SimulationConfig.load(results / "smoke.json")
+    IterationCreate.model_validate(smoke.iteration)
+    acceptance = json.loads((results / "acceptance.json").read_text())
+    body = IterationCreate.model_validate(acceptance["iteration"])
+    # Its pretrained run is trained first (README); the test names the one its fixture trains.
+    assert acceptance["pretrained"] == {"HandOver": "../../runs/competent-handover"}
+    assert body.finetune == {"alpha": 0.2} and body.tasks == ["HandOver"]  # the paper's objective
