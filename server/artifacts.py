@@ -14,6 +14,12 @@ CHECKPOINT_FILES = ("model.safetensors", "config.json", "state.json")
 """The files of a policy checkpoint folder (``worker/training/ppo/checkpoints.py`` writes them)."""
 
 
+def missing_checkpoint_files(folder: Path) -> list[str]:
+    """The :data:`CHECKPOINT_FILES` that ``folder`` lacks; empty for a complete policy checkpoint.
+    Raises OSError when the file system cannot look (e.g. a name longer than it allows)."""
+    return [name for name in CHECKPOINT_FILES if not (folder / name).is_file()]
+
+
 class UnsafePathError(ValueError):
     """A relative path that would leave the artifact folder."""
 

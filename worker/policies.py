@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from server.artifacts import CHECKPOINT_FILES, ArtifactStore
+from server.artifacts import ArtifactStore, missing_checkpoint_files
 from server.db.base import utcnow
 from server.db.models import Checkpoint, Iteration, Policy, Trajectory, VideoStatus
 from server.db.session import Database
@@ -112,7 +112,7 @@ def pretrained_start(store: ArtifactStore, policy: Policy) -> Path | None:
     if relative is None:
         return None
     folder = store.path(str(relative))
-    if not all((folder / name).is_file() for name in CHECKPOINT_FILES):
+    if missing_checkpoint_files(folder):
         raise RuntimeError(
             f"policy {policy.id}: its pretrained checkpoint {relative!r} is gone from the artifact store"
         )

@@ -62,7 +62,7 @@ def _arms(path: Path, raw: object, iteration: dict[str, Any]) -> list[Arm]:
 
 
 def _pretrained(path: Path, raw: object, iteration: dict[str, Any]) -> dict[str, Path]:
-    from server.artifacts import CHECKPOINT_FILES
+    from server.artifacts import missing_checkpoint_files
 
     if not isinstance(raw, dict) or not all(isinstance(v, str) for v in raw.values()):
         raise SimulationError(f"{path}: 'pretrained' maps a task to a checkpoint folder (a string)")
@@ -75,16 +75,14 @@ def _pretrained(path: Path, raw: object, iteration: dict[str, Any]) -> dict[str,
         resolved = (path.parent / folder).resolve()
         if (resolved / "checkpoints").is_dir():  # a `dexprefs train` run: its last complete checkpoint
             complete = sorted(
-                c
-                for c in (resolved / "checkpoints").glob("iter_*")
-                if all((c / name).is_file() for name in CHECKPOINT_FILES)
+                c for c in (resolved / "checkpoints").glob("iter_*") if not missing_checkpoint_files(c)
             )
             if not complete:
                 raise SimulationError(
                     f"{path}: pretrained.{task}: the run {resolved} has no complete checkpoint yet"
                 )
             resolved = complete[-1]
-        missing = [name for name in CHECKPOINT_FILES if not (resolved / name).is_file()]
+        missing = missing_checkpoint_files(resolved)
         if missing:
             raise SimulationError(
                 f"{path}: pretrained.{task}: {resolved} is neither a `dexprefs train` run nor a policy "

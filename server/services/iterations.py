@@ -11,7 +11,7 @@ from typing import Literal, cast
 
 from sqlalchemy.orm import Session
 
-from server.artifacts import CHECKPOINT_FILES, ArtifactStore, UnsafePathError
+from server.artifacts import ArtifactStore, UnsafePathError, missing_checkpoint_files
 from server.config import Settings
 from server.db.base import utcnow
 from server.db.models import (
@@ -152,7 +152,7 @@ def _check_originals_from(settings: Settings, body: IterationCreate, parent: Ite
         except UnsafePathError as exc:
             raise Invalid(f"{field}: {exc}") from None
         try:
-            missing = [name for name in CHECKPOINT_FILES if not (folder / name).is_file()]
+            missing = missing_checkpoint_files(folder)
         except OSError as exc:  # e.g. a name longer than the file system allows
             raise Invalid(
                 f"{field}: {relative[:80]!r} cannot be read in the artifact store: {exc.strerror}"

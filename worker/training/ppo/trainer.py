@@ -18,6 +18,7 @@ import torch
 
 from worker.training.ppo.buffer import RolloutBuffer
 from worker.training.ppo.checkpoints import (
+    Checkpoint,
     latest_checkpoint,
     load_checkpoint,
     save_checkpoint,
@@ -59,8 +60,9 @@ EVAL_SEED_OFFSET = 104729
 episodes at every checkpoint of a run, other episodes than its training envs'."""
 
 # Fields that change the networks or their inputs: a resumed run must agree on them.
-_ARCH_FIELDS = ("task", "actor_hidden", "critic_hidden", "normalize_obs", "obs_clip", "num_envs")
-"""num_envs last: a fresh run that starts from another's weights (init_from) may use other envs."""
+_NETWORK_FIELDS = ("task", "actor_hidden", "critic_hidden", "normalize_obs", "obs_clip")
+"""What a run that starts from another's weights (init_from) must share with it; its envs may differ."""
+_ARCH_FIELDS = (*_NETWORK_FIELDS, "num_envs")
 
 
 @dataclass
@@ -136,11 +138,12 @@ def train_policy(
     assert cfg.num_envs == N, "env.num_envs must equal config.num_envs"
 
     agent = agent_from_config(cfg, env.obs_dim, env.act_dim)
+    start: Checkpoint | None = None
     if saved is not None:
         agent.load_state_dict(saved.agent.state_dict())
     elif init_from is not None:
-        start = load_checkpoint(init_from, with_optimizer=False)
-        for name in _ARCH_FIELDS[:-1]:  # the envs may differ in number; the networks may not
+        start = load_checkpoint(init_from, with_optimizer=cfg.init_optimizer)
+        for name in _NETWORK_FIELDS:
             if getattr(start.config, name) != getattr(cfg, name):
                 raise ValueError(
                     f"cannot start from {init_from}: its {name} is {getattr(start.config, name)!r}, "
@@ -149,11 +152,10 @@ def train_policy(
         agent.load_state_dict(start.agent.state_dict())
     agent.to(dev)
     optimizer = torch.optim.Adam(agent.parameters(), lr=lr, fused=True)  # fused: ~3x faster step on CPU
-    if saved is None and init_from is not None and cfg.init_optimizer:
-        bundle = load_checkpoint(init_from).optim
-        if "optimizer" not in bundle:
+    if start is not None and cfg.init_optimizer:
+        if "optimizer" not in start.optim:
             raise ValueError(f"cannot take the optimiser of {init_from}: it saved none (init_optimizer)")
-        optimizer.load_state_dict(bundle["optimizer"])
+        optimizer.load_state_dict(start.optim["optimizer"])
     if saved is not None and "optimizer" in saved.optim:
         optimizer.load_state_dict(saved.optim["optimizer"])
         torch.set_rng_state(saved.optim["torch_rng"])
