@@ -9,8 +9,9 @@ creates nothing twice.
 
 Phases: ``training_policies`` (Alg. 1: one policy after the other within a task, tasks side by
 side) -> ``collecting`` (the last kept checkpoint of each policy, else its best evaluated one,
-else its last, recorded) -> ``rendering`` -> ``labeling`` (a train batch of cross-policy pairs of the same task)
--> ``training_rm`` -> ``done``. An iteration with ``train_rm`` false (a baseline arm) passes
+else its last, recorded) -> ``rendering`` -> ``labeling`` (a train batch of cross-policy pairs of the same task,
+drawn uniformly or chosen by the parent's RM; with a scored ``pair_selection`` and no parent RM, a
+uniform warm-up batch first, then the batch its RM chooses) -> ``training_rm`` -> ``done``. An iteration with ``train_rm`` false (a baseline arm) passes
 through ``labeling`` and ``training_rm`` with nothing to do.
 
 The phases' helpers live by job: job kinds, arguments, creation and retries in
@@ -50,7 +51,13 @@ from worker.iteration_jobs import (
 )
 from worker.iteration_policies import BUDGET_KEYS, create_policies, finetune_ppo_config
 from worker.job_reaper import QUEUED_SECONDS, STALE_SECONDS, STOPPED, Reaped, reap_stale_jobs
-from worker.pair_candidates import candidate_pairs, sample_pairs, scored_selection, train_candidate_rows
+from worker.pair_candidates import (
+    candidate_pairs,
+    sample_pairs,
+    scored_selection,
+    train_candidate_rows,
+    warmup_pairs,
+)
 
 __all__ = [
     "BUDGET_KEYS",
@@ -130,18 +137,20 @@ def _labeling(step: Step) -> bool:
     iteration = step.iteration
     if not step.config.get("train_rm", True):
         return True  # a baseline arm: no train batch
-    batch = repo.train_batch_of(step.session, iteration.id)
-    if batch is None and scored_selection(step.session, iteration) is not None:
+    warmup = warmup_pairs(step.session, iteration)
+    batches = repo.batches_of(step.session, iteration.id, BatchPurpose.train)
+    if not batches and warmup is None and scored_selection(step.session, iteration) is not None:
         # Scoring the candidates needs the RM (torch): a job of its own makes the batch.
-        if not settled(step, [phase_job(step, SELECT_PAIRS, iteration.id)]):
+        if not _select_pairs(step, expected=1):
             return False
-        batch = repo.train_batch_of(step.session, iteration.id)
-        if batch is None:
-            raise IterationFailed("pair selection finished without making the train batch")
-    if batch is None:
+    elif not batches:
         rows, previous = train_candidate_rows(step.session, iteration)
         pairs = sample_pairs(
-            rows, list(step.config["tasks"]), int(step.config["pairs_per_batch"]), iteration.id, previous
+            rows,
+            list(step.config["tasks"]),
+            warmup if warmup is not None else int(step.config["pairs_per_batch"]),
+            iteration.id,
+            previous,
         )
         if not pairs:
             raise IterationFailed("no pair of trajectories of the same task and different policies")
@@ -153,8 +162,27 @@ def _labeling(step: Step) -> bool:
             None,
             iteration.id,
         )
-    labels_in, wanted = repo.label_counts(step.session, batch.id)
-    return labels_in >= wanted
+        batches = [batch]
+    if warmup is not None and len(batches) == 1:
+        labels_in, wanted = repo.label_counts(step.session, batches[0].id)
+        if labels_in < wanted:
+            return False
+        # The warm-up's labels train an RM that scores the other candidates (torch: a job).
+        if not _select_pairs(step, expected=2):
+            return False
+    counts = repo.train_label_counts(step.session, iteration.id)
+    assert counts is not None
+    return counts[0] >= counts[1]
+
+
+def _select_pairs(step: Step, expected: int) -> bool:
+    """Whether the iteration's ``rm.select_pairs`` job has made its batch, the ``expected``-th
+    train batch of the iteration; sends the job when it has not been sent."""
+    if not settled(step, [phase_job(step, SELECT_PAIRS, step.iteration.id)]):
+        return False
+    if len(repo.batches_of(step.session, step.iteration.id, BatchPurpose.train)) < expected:
+        raise IterationFailed("pair selection finished without making the train batch")
+    return True
 
 
 def _training_rm(step: Step) -> bool:

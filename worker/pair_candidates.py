@@ -1,6 +1,6 @@
 """The pairs an iteration's train batch is drawn from: candidates of the same task and different
-policies, a uniform draw over them, and whether the parent RM chooses instead
-(``worker.pair_selection``)."""
+policies, a uniform draw over them, and whether an RM chooses instead (``worker.pair_selection``):
+the parent's, or in an iteration without one the RM of a uniform warm-up batch."""
 
 from __future__ import annotations
 
@@ -82,3 +82,19 @@ def scored_selection(session: Session, iteration: Iteration) -> RewardModel | No
         return None
     parent_rm = repo.reward_model_of(session, iteration.parent_id)
     return parent_rm if parent_rm is not None and parent_rm.status == RewardModelStatus.ready else None
+
+
+def warmup_pairs(session: Session, iteration: Iteration) -> int | None:
+    """With a scored ``pair_selection`` but no parent RM to score with (iteration 1): the size of
+    the uniform warm-up batch, ``round(uniform_share * pairs_per_batch)`` (at least 1), whose
+    labels train the RM that chooses the other pairs. None when there is no warm-up: a uniform
+    selection, a parent RM that scores, or a uniform share that already fills the batch."""
+    config = iteration.config
+    if (
+        config.get("pair_selection", "uniform") == "uniform"
+        or scored_selection(session, iteration) is not None
+    ):
+        return None
+    total = int(config["pairs_per_batch"])
+    warmup = max(1, round(float(config.get("uniform_share", 0.25)) * total))
+    return warmup if warmup < total else None

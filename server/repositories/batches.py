@@ -65,3 +65,13 @@ def trajectory_ids_by_first_pair(session: Session, batch_id: int) -> list[int]:
         select(Pair.trajectory_a_id, Pair.trajectory_b_id).where(Pair.batch_id == batch_id).order_by(Pair.id)
     )
     return list(dict.fromkeys(t for row in rows for t in row))
+
+
+def trajectory_pairs(session: Session, batch_id: int) -> list[tuple[int, int]]:
+    """``(trajectory_a_id, trajectory_b_id)`` of each of the batch's pairs (repeats left out), by pair id."""
+    rows = session.execute(
+        select(Pair.trajectory_a_id, Pair.trajectory_b_id)
+        .where(Pair.batch_id == batch_id, Pair.repeat_of_id.is_(None))
+        .order_by(Pair.id)
+    )
+    return [(int(a), int(b)) for a, b in rows]

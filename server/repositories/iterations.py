@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, cast
 
-from sqlalchemy import Select, func, or_, select
+from sqlalchemy import ColumnElement, Select, func, or_, select
 from sqlalchemy.orm import Session, aliased
 
 from server.db.models import (
@@ -97,10 +97,23 @@ def train_batch_of(session: Session, iteration_id: int) -> Batch | None:
 def label_counts(session: Session, batch_id: int) -> tuple[int, int]:
     """``(labels in, labels wanted)`` over the batch's pairs; repeat pairs (self-consistency
     checks) are not part of what the batch wants."""
+    return _label_counts(session, Pair.batch_id == batch_id)
+
+
+def train_label_counts(session: Session, iteration_id: int) -> tuple[int, int] | None:
+    """``(labels in, labels wanted)`` over every train batch of the iteration (a warm-up batch and
+    the batch chosen after it count together); None while it has no train batch."""
+    train = select(Batch.id).where(Batch.iteration_id == iteration_id, Batch.purpose == BatchPurpose.train)
+    if session.scalars(train.limit(1)).first() is None:
+        return None
+    return _label_counts(session, Pair.batch_id.in_(train))
+
+
+def _label_counts(session: Session, which: ColumnElement[bool]) -> tuple[int, int]:
     wanted, missing = session.execute(
         select(
             func.coalesce(func.sum(Pair.labels_wanted), 0), func.coalesce(func.sum(Pair.labels_missing), 0)
-        ).where(Pair.batch_id == batch_id, Pair.repeat_of_id.is_(None))
+        ).where(which, Pair.repeat_of_id.is_(None))
     ).one()
     return int(wanted) - int(missing), int(wanted)
 

@@ -113,10 +113,13 @@ class IterationCreate(BaseModel):
     """How the train batch's pairs are chosen among the candidates: ``uniform``, or with the
     parent's RM the pairs its ensemble members disagree on most (``disagreement``, which needs the
     parent's ``rm.ensemble_size`` >= 2) or whose predicted preference is closest to 0.5
-    (``entropy``). An iteration without a parent RM draws uniformly."""
+    (``entropy``). An iteration without a parent RM (iteration 1) first labels its uniform share
+    as a warm-up batch; an RM trained on those labels with the ``rm`` config (an ensemble for
+    ``disagreement``) then chooses the rest of the pairs the same way."""
     uniform_share: float = Field(default=0.25, ge=0, le=1)
     """With ``disagreement`` or ``entropy``: the share of each task's pairs still drawn uniformly,
-    so that the RM keeps seeing the whole space."""
+    so that the RM keeps seeing the whole space; without a parent RM, the warm-up batch's share
+    of ``pairs_per_batch`` (at least one pair)."""
     rm: dict[str, Any] = Field(default_factory=dict)
     """RMTrainConfig of the iteration's reward model (plus ``ensemble_size``)."""
     parent_id: RowId | None = None

@@ -16,6 +16,7 @@ from server.config import Settings
 from server.db.base import utcnow
 from server.db.models import (
     RM_VARIANTS,
+    BatchPurpose,
     Iteration,
     IterationStatus,
     Job,
@@ -87,6 +88,7 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
                 f"{parent.id} trains {parent_members} RM (rm.ensemble_size); use entropy, or a parent "
                 "with rm.ensemble_size >= 2"
             )
+    _check_warmup(body, parent)
     _check_finetuning_reward_model(session, body, parent)
     _check_originals_from(settings, body, parent)
     config = body.model_dump(exclude={"parent_id", "from_scratch"})
@@ -132,6 +134,48 @@ def _check_finetuning_reward_model(session: Session, body: IterationCreate, pare
             f"reward_model_id: iteration {parent.id} trained no reward model (train_rm false), and "
             f"finetune.variant {variant} needs one: name the RM that fine-tunes this iteration"
         )
+
+
+def _check_warmup(body: IterationCreate, parent: Iteration | None) -> None:
+    """Refuse, naming the field, a scored ``pair_selection`` that an iteration without a parent RM
+    cannot run: its uniform share is the warm-up batch whose labels train the RM that chooses the
+    rest, so the share must hold at least one pair, and ``disagreement`` needs that RM to be an
+    ensemble."""
+    if not body.train_rm or body.pair_selection == "uniform":
+        return
+    if parent is not None and parent.config.get("train_rm", True):
+        return  # the parent's RM scores the candidates
+    warmup = round(body.uniform_share * body.pairs_per_batch)
+    if warmup < 1:
+        raise Invalid(
+            f"uniform_share: {body.uniform_share} of {body.pairs_per_batch} pairs is no pair; with no "
+            f"parent RM to score candidates, the uniform share is the warm-up batch whose labels train "
+            f"the RM that chooses the rest"
+        )
+    members = int(body.rm.get("ensemble_size", 1))
+    if body.pair_selection == "disagreement" and members < 2 and warmup < body.pairs_per_batch:
+        raise Invalid(
+            f"rm.ensemble_size: disagreement after the warm-up batch needs its RM to be an ensemble "
+            f"(rm.ensemble_size >= 2, got {members}); use entropy, or a larger ensemble"
+        )
+
+
+def train_label_progress(session: Session, iteration: Iteration) -> tuple[int, int]:
+    """``(labels in, labels wanted)`` of the iteration's train batches. Before they exist, and while
+    a warm-up batch waits for the batch its RM will choose, what is wanted is the plan,
+    ``pairs_per_batch * labels_per_pair``; an iteration that trains no RM wants none."""
+    config = iteration.config
+    if not config.get("train_rm", True):
+        return 0, 0
+    planned = int(config.get("pairs_per_batch", 0)) * int(config.get("labels_per_pair", 1))
+    counts = repo.train_label_counts(session, iteration.id)
+    if counts is None:
+        return 0, planned
+    batches = repo.batches_of(session, iteration.id, BatchPurpose.train)
+    scored = config.get("pair_selection", "uniform") != "uniform"
+    if scored and all(batch.pair_selection == "uniform" for batch in batches):
+        return counts[0], max(counts[1], planned)  # a warm-up batch: the chosen one is still to come
+    return counts
 
 
 def _check_originals_from(settings: Settings, body: IterationCreate, parent: Iteration | None) -> None:
@@ -187,15 +231,8 @@ def progress(session: Session, iteration: Iteration, jobs: list[Job]) -> list[Ph
     for job in jobs:
         if job.status == JobStatus.succeeded:
             succeeded[job.kind] = succeeded.get(job.kind, 0) + 1
-    batch = repo.train_batch_of(session, iteration.id)
-    if batch is not None:
-        labels_in, labels_wanted = repo.label_counts(session, batch.id)
-    else:
-        labels_in = 0
-        labels_wanted = int(config.get("pairs_per_batch", 0)) * int(config.get("labels_per_pair", 1))
+    labels_in, labels_wanted = train_label_progress(session, iteration)
     trains_rm = bool(config.get("train_rm", True))
-    if not trains_rm:
-        labels_wanted = 0
     totals = {
         "training_policies": n_policies,
         "collecting": n_policies,
@@ -301,8 +338,8 @@ def advance(session: Session, settings: Settings, iteration_id: int) -> Iteratio
             f"iteration {iteration_id} is {iteration.status} in phase {iteration.phase}; "
             "only labeling can be advanced by hand, the other phases advance when their jobs finish"
         )
-    batch = repo.train_batch_of(session, iteration.id)
-    if batch is None or repo.label_counts(session, batch.id)[0] == 0:
+    counts = repo.train_label_counts(session, iteration.id)
+    if counts is None or counts[0] == 0:
         raise Conflict(f"iteration {iteration_id} has no labels yet: nothing to train the reward model on")
     iteration.phase = "training_rm"
     iteration.updated_at = utcnow()

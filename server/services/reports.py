@@ -47,6 +47,7 @@ from server.schemas.reports import (
 )
 from server.services.errors import NotFound
 from server.services.evaluation import EVALUATE_TASK
+from server.services.iterations import train_label_progress
 from server.services.quality import label_quality
 
 WIN, LOSS, NOT_SURE = 1, -1, 0
@@ -205,13 +206,7 @@ def iteration_report(session: Session, iteration_id: int) -> IterationReport:
     analysis: dict[str, Any] = (iteration.results or {}).get("evaluation") or {}
     policy_scores: dict[str, float] = analysis.get("policy_scores") or {}
 
-    train = repo.train_batch_of(session, iteration.id)
-    if train is not None:
-        train_count = _count(*repo.label_counts(session, train.id))
-    elif not config.get("train_rm", True):  # an arm makes no train batch and wants no train labels
-        train_count = _count(0, 0)
-    else:
-        train_count = _count(0, int(config.get("pairs_per_batch", 0)) * int(config.get("labels_per_pair", 1)))
+    train_count = _count(*train_label_progress(session, iteration))
     eval_batches = repo.batches_of(session, iteration.id, BatchPurpose.eval)
     eval_batch = eval_batches[0] if eval_batches else None
     evaluation = None

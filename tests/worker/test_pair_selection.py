@@ -50,20 +50,29 @@ def _npz(trajectory) -> bytes:
     return buffer.getvalue()
 
 
-def _labeling_child(db, store: ArtifactStore, config: dict, members: int) -> tuple[int, list[int]]:
-    """A done parent with a ready RM of ``members`` networks (1: a single RM), and its child at
-    the labeling phase with 3 policies x 4 rollouts on disk; returns the child id and trajectory ids."""
-    torch.manual_seed(0)
-    nets = [RMNet().eval() for _ in range(members)]
-    save_reward_model(RewardEnsemble(nets) if members > 1 else nets[0], store.path("reward_models/parent"))
+def _labeling_child(db, store: ArtifactStore, config: dict, members: int | None) -> tuple[int, list[int]]:
+    """A done parent with a ready RM of ``members`` networks (1: a single RM; None: no parent at
+    all), and its child at the labeling phase with 3 policies x 4 rollouts on disk; returns the
+    child id and trajectory ids."""
     rng = np.random.default_rng(0)
     with db.session() as session:
-        parent = Iteration(index=1, status="done", phase="done", config=dict(config))
-        session.add(parent)
-        session.flush()
-        session.add(RewardModel(iteration_id=parent.id, status="ready", path="reward_models/parent"))
+        parent_id = None
+        if members is not None:
+            torch.manual_seed(0)
+            nets = [RMNet().eval() for _ in range(members)]
+            model = RewardEnsemble(nets) if members > 1 else nets[0]
+            save_reward_model(model, store.path("reward_models/parent"))
+            parent = Iteration(index=1, status="done", phase="done", config=dict(config))
+            session.add(parent)
+            session.flush()
+            session.add(RewardModel(iteration_id=parent.id, status="ready", path="reward_models/parent"))
+            parent_id = parent.id
         child = Iteration(
-            index=2, parent_id=parent.id, status="running", phase="labeling", config=dict(config)
+            index=2 if parent_id else 1,
+            parent_id=parent_id,
+            status="running",
+            phase="labeling",
+            config=dict(config),
         )
         session.add(child)
         session.flush()
@@ -179,13 +188,3 @@ def test_disagreement_over_a_single_rm_is_refused_and_entropy_works_with_one(db,
         scores = [p.selection_score for p in session.scalars(select(Pair).where(Pair.batch_id == batch.id))]
     assert batch.pair_selection == "entropy" and len(scores) == 12
     assert all(0.0 <= s <= 1.0 for s in scores)
-
-
-def test_a_first_iteration_with_a_scored_selection_draws_uniformly(db):
-    from worker.orchestrator import scored_selection
-
-    with db.session() as session:
-        first = Iteration(index=1, status="running", phase="labeling", config=dict(CONFIG))
-        session.add(first)
-        session.flush()
-        assert scored_selection(session, first) is None

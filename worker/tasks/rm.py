@@ -25,7 +25,8 @@ def train(reward_model_id: int, job_id: int | None = None) -> dict[str, object]:
 
 @app.task(name="rm.select_pairs", acks_late=True)
 def select_pairs(iteration_id: int, job_id: int | None = None) -> dict[str, object]:
-    """Make an iteration's train batch from the candidates its parent's RM scores highest."""
+    """Make an iteration's train batch from the candidates an RM scores highest: the parent's, or
+    after a warm-up batch the RM of its labels (``worker.pair_selection``)."""
     from worker.pair_selection import select_train_pairs
 
     settings = get_settings()
