@@ -1,9 +1,15 @@
-"""Task objects built from MJCF primitives: egg, pen, cube, and their visual-only goal markers.
+"""Task objects built from MJCF primitives: egg, pen, cube, ball, their visual-only goal markers, and
+the static table of the table tasks.
 
 Sizes follow the OpenAI hand assets that Bi-DexHands loads (``egg.xml``: ellipsoid 0.03×0.03×0.04 m,
 density 500; ``pen.xml``: capsule radius 0.008, half-length 0.1) and the gymnasium-robotics block
 (0.05 m cube, density 567) for ShadowHand's ``cube_multicolor``; the fork's TwoCatchAbreast
 throws balls (``create_sphere(0.03)``, density 250).
+
+The table is Bi-DexHands' ``create_box(x, y, z)`` with ``fix_base_link``: one box geom on the world
+body, its top at height ``z``, centred over the origin. It collides with the objects and with the
+hands (the hands' collision geoms have ``contype 1``, the table ``conaffinity 1``), so fingers push
+on it instead of passing through.
 
 Goal markers are bodies with a free joint, ``gravcomp = 1`` and no collisions, so that their pose
 is part of ``qpos`` (a stored ``qpos`` reproduces the frame with the goal in it) while they never
@@ -57,4 +63,16 @@ def add_goal(scene: mujoco.MjSpec, name: str, kind: str, pos: tuple[float, float
     body.add_geom(
         name=name, type=shape.type, size=list(shape.size), mass=0.01, rgba=[r, g, b, 0.35],
         contype=0, conaffinity=0, group=2,
+    )  # fmt: skip
+
+
+TABLE_RGBA = (0.55, 0.42, 0.3, 1.0)
+
+
+def add_table(scene: mujoco.MjSpec, size: tuple[float, float, float], friction: float = 1.0) -> None:
+    """A static box table ``size = (x, y, z)`` metres (full extents), its top at ``z``, centred at x = y = 0."""
+    x, y, z = size
+    scene.worldbody.add_geom(
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5 * x, 0.5 * y, 0.5 * z], pos=[0.0, 0.0, 0.5 * z],
+        rgba=list(TABLE_RGBA), condim=4, contype=1, conaffinity=1, friction=[friction, 0.005, 0.0001],
     )  # fmt: skip

@@ -20,6 +20,7 @@ from sim.tasks.catch import (
 )
 from sim.tasks.hand_over import HandOver
 from sim.tasks.shadow_hand import ShadowHand
+from sim.tasks.table import BlockStack, PushBlock
 from sim.vec import VecEnv
 
 TASKS: dict[str, type[Task]] = {
@@ -34,6 +35,8 @@ TASKS: dict[str, type[Task]] = {
         CatchUnderarmPen,
         CatchAbreastPen,
         TwoCatchAbreast,
+        PushBlock,
+        BlockStack,
     )
 }
 
@@ -44,6 +47,8 @@ SEEN_TASKS = (
     "CatchOver2Underarm",
     "CatchAbreast",
     "TwoCatchUnderarm",
+    "PushBlock",
+    "BlockStack",
 )
 UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast")
 

@@ -68,3 +68,63 @@ def two_catch_success(d1: Array, d2: Array) -> NDArray[np.bool_]:
 def shadow_hand_goal_reached(rot: Array) -> NDArray[np.bool_]:
     """ShadowHand: ``|rot| ≤ 0.1`` (a new goal orientation is drawn; the episode goes on)."""
     return np.abs(rot) <= SHADOW_HAND_SUCCESS_ROT
+
+
+PUSH_BLOCK_SUCCESS_DIST = 0.1
+"""PushBlock: a block is at its goal when ``d ≤ 0.1`` m."""
+
+PUSH_BLOCK_RESET_FD = 1.2
+"""PushBlock: the episode resets when either hand's ``fd ≥ 1.2`` m."""
+
+BLOCK_STACK_RESET_FD = 0.75
+"""BlockStack: the episode resets when either hand's ``fd ≥ 0.75`` m."""
+
+
+def fingertip_distance(tips: Array, point: Array) -> Array:
+    """Bi-DexHands ``fd``: the sum over the 5 fingertip points ``tips [N, 5, 3]`` of their distance to
+    ``point [N, 3]``."""
+    return np.sum(np.linalg.norm(tips - point[..., None, :], axis=-1), axis=-1)
+
+
+def push_block_reward(fd_r: Array, fd_l: Array, d_r: Array, d_l: Array) -> Array:
+    """PushBlock (fork): ``0.2·(1.2 − fd_R) + 0.2·(1.2 − fd_L) + [fd_R ≤ 0.5 ∧ fd_L ≤ 0.5]·(5·exp(−2·(d_L + d_R)) − 2)``.
+
+    ``fd_X`` is hand X's fingertip distance to its own block, ``d_X`` that block's distance to its
+    goal. With both hands on their blocks the push term runs from ``5·e^{-0.8} − 2 ≈ 0.25`` at the
+    start (each block 0.2 m from its goal) to 3 with both blocks at their goals.
+    """
+    push = np.where((fd_r <= 0.5) & (fd_l <= 0.5), 5.0 * np.exp(-2.0 * (d_l + d_r)) - 2.0, 0.0)
+    return 0.2 * (1.2 - fd_r) + 0.2 * (1.2 - fd_l) + push
+
+
+def push_block_score(d_r: Array, d_l: Array) -> Array:
+    """PushBlock success score: 1 when both blocks are within 0.1 m of their goals, 0.5 when one is."""
+    n_in = (d_r <= PUSH_BLOCK_SUCCESS_DIST).astype(np.float64) + (d_l <= PUSH_BLOCK_SUCCESS_DIST)
+    return 0.5 * n_in
+
+
+def block_stack_terms(d1: Array, d2: Array, z1: Array, s1_z: float) -> tuple[Array, Array]:
+    """BlockStack's lift and stack terms before the fingertip gate: ``2·(0.24 − d1 − d2)`` and
+    ``[d1 < 0.07 ∧ d2 < 0.07]·50·(0.05 − |s1_z − z1|)``.
+
+    ``d1`` is the top block's distance to ``s1``, ``d2`` the bottom block's to ``s2``, ``z1`` the
+    top block's height and ``s1_z`` the height of ``s1``.
+    """
+    stack = np.where((d1 < 0.07) & (d2 < 0.07), 50.0 * (0.05 - np.abs(s1_z - z1)), 0.0)
+    return 2.0 * (0.24 - d1 - d2), stack
+
+
+def block_stack_reward(fd_r: Array, fd_l: Array, d1: Array, d2: Array, z1: Array, s1_z: float) -> Array:
+    """BlockStack: ``1.5 − fd_R − fd_L + [fd_R < 0.5 ∧ fd_L < 0.5]·2·(0.24 − d1 − d2)
+    + [d1 < 0.07 ∧ d2 < 0.07]·50·(0.05 − |s1_z − z1|)`` (see `block_stack_terms`).
+
+    The stack term is 2.5 with the top block exactly at ``s1``'s height.
+    """
+    lift, stack = block_stack_terms(d1, d2, z1, s1_z)
+    return 1.5 - fd_r - fd_l + np.where((fd_r < 0.5) & (fd_l < 0.5), lift, 0.0) + stack
+
+
+def block_stack_success(d1: Array, d2: Array, z1: Array, s1_z: float) -> NDArray[np.bool_]:
+    """BlockStack: the stack term exceeds 1, i.e. both blocks within 0.07 m of ``s1``/``s2`` and the
+    top block within 0.03 m of ``s1``'s height."""
+    return block_stack_terms(d1, d2, z1, s1_z)[1] > 1.0

@@ -50,8 +50,9 @@ class VecEnv:
     """``num_envs`` environments of one task with auto-reset.
 
     ``step(actions [N, act_dim])`` returns ``obs [N, obs_dim] float32``, ``reward [N] float32``,
-    ``done [N] bool`` and ``info`` with ``success`` (latched over the episode), ``step_success``
-    (this step's success test alone), ``truncated``, ``joint_pos [N, n_hands, 24]``,
+    ``done [N] bool`` and ``info`` with ``success`` (latched over the episode), ``success_score``
+    (the episode's best success score in [0, 1]: ``success`` as 0/1, except PushBlock's 0.5 for one
+    block of two), ``step_success`` (this step's success test alone), ``truncated``, ``joint_pos [N, n_hands, 24]``,
     ``hand_actions [N, n_hands, 20]``, ``qpos [N, nq]``, ``qvel [N, nv]``, ``hand_torques`` and
     ``hand_qvel [N, n_hands * 24]`` (actuator force and velocity at each hand joint, for the
     reward-engineering baseline), ``unstable`` and ``final_obs``, all describing the state reached
@@ -108,6 +109,7 @@ class VecEnv:
             actions=np.zeros((n, task.act_dim)),
             progress=np.zeros(n, dtype=np.int64),
             success=np.zeros(n, dtype=bool),
+            score=np.zeros(n),
         )
         self._seed(seed)
         self._reset_rows(np.arange(n))
@@ -138,6 +140,7 @@ class VecEnv:
         st.progress += 1
         res = task.evaluate(st)
         st.success |= res.success
+        np.maximum(st.score, res.score if res.score.size else res.success, out=st.score)
         terminated = res.terminated | unstable
         timeout = st.progress >= self._timeout
         done = terminated | timeout
@@ -145,6 +148,7 @@ class VecEnv:
         obs = task.observe(st)
         info: dict[str, NDArray[Any]] = {
             "success": st.success.copy(),
+            "success_score": st.score.astype(np.float32),
             "step_success": res.success.copy(),
             "truncated": timeout & ~terminated,
             "joint_pos": task.obs_joint_pos(obs),
@@ -235,6 +239,7 @@ class VecEnv:
         st.actions[rows] = 0.0
         st.progress[rows] = 0
         st.success[rows] = False
+        st.score[rows] = 0.0
 
     def _new_goals(self, rows: NDArray[np.int64]) -> None:
         """Draw new goal orientations (ShadowHand), also into the goal markers' qpos."""

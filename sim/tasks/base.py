@@ -22,20 +22,24 @@ from numpy.typing import NDArray
 
 from sim import rotations as R
 from sim.hands import SUBSTEPS, HandPlacement, add_hand, new_scene
-from sim.objects import add_goal, add_object
+from sim.objects import add_goal, add_object, add_table
 from sim.tasks.indices import IndexTables
 from sim.tasks.observations import ObsPlan, Segment, hand_segments, object_segments, source_offsets
 
 F64 = NDArray[np.float64]
 BOOL = NDArray[np.bool_]
 
+FINGERTIP_OFFSET = np.array([0.0, 0.0, 0.02])
+"""Bi-DexHands' reward fingertip point in the distal body's frame (rewards' ``fd``)."""
+
 
 @dataclass(frozen=True)
 class ObjectSlot:
     """One manipulated object: its kind, start position, target position and rotation sampler.
 
-    ``rotation`` is ``"random"`` (Bi-DexHands ``randomize_rotation``) or ``"pen"``
-    (``randomize_rotation_pen``); it draws both the start and the goal orientation.
+    ``rotation`` is ``"random"`` (Bi-DexHands ``randomize_rotation``), ``"pen"``
+    (``randomize_rotation_pen``) or ``"none"`` (identity, for blocks that start square on a table);
+    it draws both the start and the goal orientation.
     ``marker_offset`` displaces only the drawn goal marker (ShadowHand shows it beside the hand).
     """
 
@@ -64,6 +68,9 @@ class TaskConfig:
     """``resetPositionNoise``: objects start at ``pos + pos_noise · U(-1, 1)³``."""
     substeps: int = SUBSTEPS
     """Physics steps (dt 1/120 s) per control step (1/60 s)."""
+    table: tuple[float, float, float] | None = None
+    """A static table of these full extents (x, y, z) m with its top at z, centred at x = y = 0
+    (Bi-DexHands' ``create_box``); None for no table."""
 
 
 @dataclass
@@ -83,6 +90,8 @@ class BatchState:
     """``[N, act_dim]`` last applied (clipped) actions."""
     progress: NDArray[np.int64]
     success: BOOL
+    score: F64
+    """``[N]`` best success score of the episode so far, in [0, 1] (`StepResult.score`)."""
 
 
 @dataclass
@@ -93,6 +102,9 @@ class StepResult:
     success: BOOL
     terminated: BOOL
     goal_reached: BOOL = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    score: F64 = field(default_factory=lambda: np.zeros(0))
+    """This step's success score in [0, 1] where a task gives partial credit (PushBlock: 0.5 for one
+    block of two); empty means ``success`` as 0/1."""
 
 
 @dataclass
@@ -107,8 +119,11 @@ class ResetSample:
 def _rotation(kind: str, r0: float, r1: float) -> F64:
     """Bi-DexHands' start/goal orientation samplers from two numbers in [-1, 1] (scalar, fast path).
 
-    ``random``: ``q(x, π·r0) ⊗ q(y, π·r1)``; ``pen``: ``q(x, π/2 + 0.3·r0) ⊗ q(z, π·r0)``.
+    ``random``: ``q(x, π·r0) ⊗ q(y, π·r1)``; ``pen``: ``q(x, π/2 + 0.3·r0) ⊗ q(z, π·r0)``;
+    ``none``: the identity.
     """
+    if kind == "none":
+        return np.array([1.0, 0.0, 0.0, 0.0])
     if kind == "pen":
         a, b = 0.5 * (0.5 * math.pi + 0.3 * r0), 0.5 * math.pi * r0
         ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
@@ -146,6 +161,8 @@ class Task:
     def build_spec(self) -> mujoco.MjSpec:
         """The MjSpec of one environment's scene."""
         scene = new_scene()
+        if self.config.table is not None:
+            add_table(scene, self.config.table)
         for hand in self.config.hands:
             add_hand(scene, hand)
         for k, obj in enumerate(self.config.objects):
@@ -302,6 +319,12 @@ class Task:
     def palm_points(self, sensordata: F64) -> F64:
         """Bi-DexHands ``hand_pos`` of each hand, ``[N, n_hands, 3]``."""
         return sensordata[:, self.index.s_palm_all]
+
+    def fingertip_points(self, sensordata: F64) -> F64:
+        """Bi-DexHands' fingertip points (distal body + 0.02 m along its local z), ``[N, n_hands, 5, 3]``."""
+        ix = self.index
+        pos, quat = sensordata[:, ix.s_tip_pos], sensordata[:, ix.s_tip_quat]
+        return pos + R.quat_rotate(quat, np.broadcast_to(FINGERTIP_OFFSET, pos.shape))
 
     def goal_errors(self, st: BatchState) -> tuple[F64, F64, F64, F64]:
         """``d [N, n_obj]``, ``rot [N, n_obj]``, object positions and orientations."""

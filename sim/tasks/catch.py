@@ -33,15 +33,18 @@ def free_hand(
     euler_zyx: tuple[float, float, float] = (0.0, 0.0, 0.0),
     transition_scale: float = 0.05,
     orientation_scale: float = 0.5,
+    pos_range: float = 0.1,
 ) -> HandPlacement:
     """A free-base hand whose base force and torque limits are Bi-DexHands' maxima.
 
     The position gains are stiff enough to reach those limits at half the target range (and at
     least 2000 N/m, 100 N·m/rad), so a stronger upstream base is also a faster one here.
+    ``pos_range`` is the base's reach along each world axis (0.1 m for the catch family; the table
+    tasks need more to get down to and along the table).
     """
     force = CONTROL_DT * transition_scale * 1e5
     torque = CONTROL_DT * orientation_scale * 1e3
-    pos_range, rot_range = 0.1, 0.5
+    rot_range = 0.5
     return HandPlacement(
         prefix,
         pos,

@@ -46,6 +46,10 @@ class IndexTables:
     joints (x, y, z, rx, ry, rz); None for a fixed base."""
     s_tips: tuple[I64, ...]
     """Sensor columns of the 5 fingertips × (pos, quat xyzw, linvel, angvel)."""
+    s_tip_pos: I64
+    s_tip_quat: I64
+    """``[n_hands, 5, 3]`` / ``[n_hands, 5, 4]`` sensor columns of the fingertip (distal body) positions
+    and wxyz orientations."""
     s_ft: tuple[I64, ...]
     """Sensor columns of the 5 fingertip force/torque pairs."""
     s_jfrc: tuple[I64, ...]
@@ -112,6 +116,8 @@ class IndexTables:
 
         xyzw = np.array([1, 2, 3, 0])
         s_tips, s_ft, s_jfrc = [], [], []
+        s_tip_pos = [[sens(f"{p}tip{k}_pos") for k in range(5)] for p in prefixes]
+        s_tip_quat = [[sens(f"{p}tip{k}_quat") for k in range(5)] for p in prefixes]
         s_mount_pos, s_mount_quat, s_palm = [], [], []
         for p in prefixes:
             tips, ft = [], []
@@ -141,6 +147,8 @@ class IndexTables:
             base_scale=tuple(base_scale),
             base_qadr=tuple(base_qadr),
             s_tips=tuple(s_tips),
+            s_tip_pos=np.array(s_tip_pos),
+            s_tip_quat=np.array(s_tip_quat),
             s_ft=tuple(s_ft),
             s_jfrc=tuple(s_jfrc),
             s_mount_pos=tuple(s_mount_pos),

@@ -9,7 +9,9 @@ Per hand (`hand_segments`): 24 joint positions scaled to [-1, 1], 0.2·joint vel
 actuator forces, 5 fingertips × (pos 3, quat xyzw 4, linvel 3, angvel 3), 10·fingertip force/torque
 (5 × 6), then for a free base the hand root position and Euler angles, then the hand's last actions.
 Per object (`object_segments`): pose 7, linvel 3, 0.2·angvel 3, goal pose 7 and ``q_obj ⊗ q_goal*`` 4
-(quaternions xyzw). Observations are clipped to ±5.
+(quaternions xyzw). Tasks with their own object block (the table tasks) assemble it from
+`object_state_segments`, `object_pos_segment`, `goal_pos_segment` and `zero_segment`. Observations
+are clipped to ±5.
 """
 
 from __future__ import annotations
@@ -53,6 +55,11 @@ class Segment:
     aux: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
+def segment_width(seg: Segment) -> int:
+    """Observation columns `seg` fills."""
+    return {"euler": 3, "angvel": 3, "qdiff": 4}.get(seg.kind, len(seg.src))
+
+
 def source_offsets(model: mujoco.MjModel, act_dim: int, n_objects: int) -> dict[str, int]:
     """Where each block starts in the source row (keys ``qpos qvel sens act goal_pos goal_quat``)."""
     m = model
@@ -86,16 +93,38 @@ def hand_segments(
     return segs
 
 
-def object_segments(index: IndexTables, src: dict[str, int], k: int) -> list[Segment]:
-    """Object pose 7 (xyzw), linvel 3, 0.2·angvel 3 (world), goal pose 7, ``q_obj ⊗ q_goal*`` 4."""
+def object_state_segments(index: IndexTables, src: dict[str, int], k: int) -> list[Segment]:
+    """Object ``k``'s pose 7 (xyzw), linvel 3 and 0.2·angvel 3 (world): Bi-DexHands' 13-column block."""
     q, v = index.obj_qadr[k] + src["qpos"], index.obj_vadr[k] + src["qvel"]
-    gq = src["goal_quat"] + 4 * k + np.arange(4)
-    wxyz = q + np.arange(3, 7)
     return [
         Segment("lin", q + np.array([0, 1, 2, 4, 5, 6, 3])),
         Segment("lin", v + np.arange(3)),
-        Segment("angvel", wxyz, aux=v + np.arange(3, 6)),
-        Segment("lin", src["goal_pos"] + 3 * k + np.arange(3)),
+        Segment("angvel", q + np.arange(3, 7), aux=v + np.arange(3, 6)),
+    ]
+
+
+def object_pos_segment(index: IndexTables, src: dict[str, int], k: int) -> Segment:
+    """Object ``k``'s position (3 columns)."""
+    return Segment("lin", index.obj_qadr[k] + src["qpos"] + np.arange(3))
+
+
+def goal_pos_segment(src: dict[str, int], k: int) -> Segment:
+    """Object ``k``'s target position (3 columns)."""
+    return Segment("lin", src["goal_pos"] + 3 * k + np.arange(3))
+
+
+def zero_segment(width: int) -> Segment:
+    """``width`` columns that are always 0: Bi-DexHands' unused tail of ``obs_buf`` (PushBlock and
+    BlockStack declare 428 observations and fill fewer)."""
+    return Segment("lin", np.zeros(width, dtype=np.int64), 0.0)
+
+
+def object_segments(index: IndexTables, src: dict[str, int], k: int) -> list[Segment]:
+    """Object pose 7 (xyzw), linvel 3, 0.2·angvel 3 (world), goal pose 7, ``q_obj ⊗ q_goal*`` 4."""
+    gq = src["goal_quat"] + 4 * k + np.arange(4)
+    wxyz = index.obj_qadr[k] + src["qpos"] + np.arange(3, 7)
+    return object_state_segments(index, src, k) + [
+        goal_pos_segment(src, k),
         Segment("lin", gq[[1, 2, 3, 0]]),
         Segment("qdiff", wxyz, aux=gq),
     ]
@@ -123,7 +152,7 @@ class ObsPlan:
         }  # fmt: skip
         col = 0
         for seg in segments:
-            width = {"euler": 3, "angvel": 3, "qdiff": 4}.get(seg.kind, len(seg.src))
+            width = segment_width(seg)
             cols = np.arange(col, col + width)
             if seg.kind in nonlinear:
                 nonlinear[seg.kind].append((cols, seg.src, seg.aux))

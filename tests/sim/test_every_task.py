@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import sim
-from sim.registry import TASKS
+from sim.registry import SEEN_TASKS, TASKS, UNSEEN_TASKS
 
 EXPECTED_DIMS = {
     "ShadowHand": (211, 20, 1),
@@ -18,14 +18,17 @@ EXPECTED_DIMS = {
     "CatchUnderarmPen": (422, 52, 2),
     "CatchAbreastPen": (422, 52, 2),
     "TwoCatchAbreast": (446, 52, 2),
+    "PushBlock": (428, 52, 2),
+    "BlockStack": (428, 52, 2),
 }
 
 N_ENVS = 2
 N_STEPS = 100
 
 
-def test_registry_lists_the_first_tranche() -> None:
+def test_registry_lists_the_ported_tasks() -> None:
     assert sim.list_tasks() == list(EXPECTED_DIMS)
+    assert set(SEEN_TASKS) | set(UNSEEN_TASKS) == set(TASKS) and not set(SEEN_TASKS) & set(UNSEEN_TASKS)
 
 
 def _run(task: str, seed: int) -> dict[str, np.ndarray]:
@@ -86,7 +89,12 @@ def test_every_task(task: str) -> None:
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=f"{task}: {key} differs under the same seed")
     c = _run(task, seed=6)
-    assert not np.array_equal(a["obs"][0], c["obs"][0]), "another seed must give another start"
+    cfg = TASKS[task].default_config()
+    if cfg.dof_noise or cfg.pos_noise or any(o.rotation != "none" for o in cfg.objects):
+        assert not np.array_equal(a["obs"][0], c["obs"][0]), "another seed must give another start"
+    else:  # the table tasks start every episode in the same pose, as upstream
+        np.testing.assert_array_equal(a["obs"][0], c["obs"][0])
+        assert not np.array_equal(a["obs"], c["obs"]), "another seed must give other random actions"
 
     # Resets trigger within 100 random steps for every task but ShadowHand (EL 600, a cube that
     # stays in the palm); ShadowHand's fall reset is tested in test_success.py.

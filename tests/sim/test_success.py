@@ -10,9 +10,11 @@ from sim import rewards
 from sim import rotations as R
 from sim.registry import TASKS
 from sim.tasks.catch import CatchTask
+from sim.tasks.table import TableTask
 from sim.vec import VecEnv
 
-CATCH_TASKS = [t for t in TASKS if t != "ShadowHand"]
+# The object-to-goal tasks; the table tasks' fingertip-gated rules are in test_table_tasks.py.
+CATCH_TASKS = [t for t in TASKS if t != "ShadowHand" and not issubclass(TASKS[t], TableTask)]
 
 
 def _at_goal(env: VecEnv) -> np.ndarray:
