@@ -112,15 +112,30 @@ def spawn(
 ) -> Process:
     """Start ``command`` as the leader of a new process group (so that :func:`stop` also reaches
     what it starts, such as a worker's beat); with ``log``, its stdout and stderr are appended to
-    that file (made with its folder if missing), otherwise they are this process's own."""
+    that file (made with its folder if missing), otherwise they are this process's own.
+
+    On Linux the child gets SIGTERM when the process that started it dies, however it dies: a
+    launcher killed with SIGKILL (a test's timeout, an OOM kill) leaves no server or worker
+    behind, since its own group is not theirs."""
+    preexec = _terminate_with_parent if sys.platform == "linux" else None
     if log is None:
-        return subprocess.Popen(list(command), env=env, cwd=cwd, start_new_session=True)
+        return subprocess.Popen(list(command), env=env, cwd=cwd, start_new_session=True, preexec_fn=preexec)
     log.parent.mkdir(parents=True, exist_ok=True)
     # The child holds its own copy of the descriptor, so this one can close at once.
     with open(log, "ab") as out:
         return subprocess.Popen(
-            list(command), env=env, cwd=cwd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
-        )
+            list(command), env=env, cwd=cwd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+            preexec_fn=preexec,
+        )  # fmt: skip
+
+
+def _terminate_with_parent() -> None:
+    """In the forked child, before exec: ask Linux for SIGTERM when the parent dies
+    (``prctl(PR_SET_PDEATHSIG, SIGTERM)``)."""
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
 
 
 def stop(*processes: subprocess.Popen[Any], grace: float = 30.0) -> None:

@@ -3,7 +3,10 @@ process that dies at start is reported at once, with its log."""
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -124,6 +127,32 @@ def test_stop_kills_a_process_that_ignores_sigterm_and_the_child_it_started(tmp_
     while _alive(child) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not _alive(child)  # its group went with it: no orphan
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the parent-death signal is Linux's prctl")
+def test_a_spawned_process_ends_when_its_launcher_is_killed_with_sigkill(tmp_path):
+    # Like a test's timeout killing `dexprefs simulate`: the launcher gets no chance to stop the
+    # server and the worker it spawned, which lead process groups of their own.
+    log = tmp_path / "launcher.log"
+    launcher_script = (
+        "import sys, time\n"
+        "from dexprefs import services\n"
+        "child = services.spawn([sys.executable, '-c', 'import time; time.sleep(300)'])\n"
+        "print(child.pid, flush=True)\n"
+        "time.sleep(300)\n"
+    )
+    launcher = subprocess.Popen([sys.executable, "-c", launcher_script], cwd=ROOT, stdout=log.open("w"))
+    deadline = time.monotonic() + 30
+    while not log.read_text().strip() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    child = int(log.read_text().split()[0])
+    assert _alive(child) and os.getpgid(child) != os.getpgid(launcher.pid)
+    launcher.kill()
+    launcher.wait()
+    deadline = time.monotonic() + 10
+    while _alive(child) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(child)
 
 
 def test_wait_healthy_fails_at_once_with_the_log_of_a_process_that_died(tmp_path):
