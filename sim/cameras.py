@@ -152,6 +152,8 @@ def _register_defaults() -> None:
     abreast = CameraPreset(elevation=-45.0, margin=1.05)
     single = CameraPreset(elevation=-45.0, azimuth_offset=90.0, margin=1.05)  # fingertips towards us
     table = CameraPreset(elevation=-40.0, margin=1.05)
+    # the static bucket is not among the fitted (moving) geoms: a wider margin keeps it in the frame
+    bucket = CameraPreset(elevation=-40.0, margin=1.2)
     side = CameraPreset(elevation=-30.0, margin=1.05)
     groups: list[tuple[CameraPreset, tuple[str, ...]]] = [
         (
@@ -169,8 +171,9 @@ def _register_defaults() -> None:
         (single, ("ShadowHand", "ReOrientation")),
         (
             table,
-            ("PushBlock", "BlockStack", "GraspAndPlace", "GraspAndPlaceEgg", "Switch", "Kettle", "SwingCup"),
+            ("PushBlock", "BlockStack", "Switch", "Kettle", "SwingCup"),
         ),
+        (bucket, ("GraspAndPlace", "GraspAndPlaceEgg")),
         (
             side,
             (

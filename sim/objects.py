@@ -1,5 +1,5 @@
-"""Task objects built from MJCF primitives: egg, pen, cube, ball, their visual-only goal markers, and
-the static table of the table tasks.
+"""Task objects built from MJCF primitives: egg, pen, cube, ball, the pot (`sim.vessels`), their
+visual-only goal markers, and the static table of the table tasks.
 
 Sizes follow the OpenAI hand assets that Bi-DexHands loads (``egg.xml``: ellipsoid 0.03×0.03×0.04 m,
 density 500; ``pen.xml``: capsule radius 0.008, half-length 0.1) and the gymnasium-robotics block
@@ -7,9 +7,9 @@ density 500; ``pen.xml``: capsule radius 0.008, half-length 0.1) and the gymnasi
 throws balls (``create_sphere(0.03)``, density 250).
 
 The table is Bi-DexHands' ``create_box(x, y, z)`` with ``fix_base_link``: one box geom on the world
-body, its top at height ``z``, centred over the origin. It collides with the objects and with the
-hands (the hands' collision geoms have ``contype 1``, the table ``conaffinity 1``), so fingers push
-on it instead of passing through.
+body, its top at height ``z``, centred over a floor point (the origin unless a task moves it). It
+collides with the objects and with the hands (the hands' collision geoms have ``contype 1``, the
+table ``conaffinity 1``), so fingers push on it instead of passing through.
 
 Goal markers are bodies with a free joint, ``gravcomp = 1`` and no collisions, so that their pose
 is part of ``qpos`` (a stored ``qpos`` reproduces the frame with the goal in it) while they never
@@ -22,7 +22,12 @@ from dataclasses import dataclass
 
 import mujoco
 
-OBJECT_KINDS = ("egg", "pen", "cube", "ball")
+from sim.vessels import add_pot_geoms
+
+OBJECT_KINDS = ("egg", "pen", "cube", "ball", "pot")
+
+Quat = tuple[float, float, float, float]
+IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -43,22 +48,33 @@ SHAPES: dict[str, Shape] = {
 }
 
 
-def add_object(scene: mujoco.MjSpec, name: str, kind: str, pos: tuple[float, float, float]) -> None:
-    """A free rigid object ``name`` (its free joint is ``{name}:joint``)."""
-    shape = SHAPES[kind]
-    body = scene.worldbody.add_body(name=name, pos=list(pos))
+def add_object(
+    scene: mujoco.MjSpec, name: str, kind: str, pos: tuple[float, float, float], quat: Quat = IDENTITY
+) -> None:
+    """A free rigid object ``name`` (its free joint is ``{name}:joint``) at ``pos``, orientation ``quat``
+    (wxyz)."""
+    body = scene.worldbody.add_body(name=name, pos=list(pos), quat=list(quat))
     body.add_freejoint(name=f"{name}:joint")
+    if kind == "pot":
+        add_pot_geoms(body, name, collide=True)
+        return
+    shape = SHAPES[kind]
     body.add_geom(
         name=name, type=shape.type, size=list(shape.size), density=shape.density, rgba=list(shape.rgba),
         condim=4, contype=1, conaffinity=1, friction=[1.0, 0.005, 0.0001],
     )  # fmt: skip
 
 
-def add_goal(scene: mujoco.MjSpec, name: str, kind: str, pos: tuple[float, float, float]) -> None:
+def add_goal(
+    scene: mujoco.MjSpec, name: str, kind: str, pos: tuple[float, float, float], quat: Quat = IDENTITY
+) -> None:
     """A visual-only goal marker ``name`` shaped like ``kind`` (half transparent, never collides)."""
-    shape = SHAPES[kind]
-    body = scene.worldbody.add_body(name=name, pos=list(pos), gravcomp=1.0)
+    body = scene.worldbody.add_body(name=name, pos=list(pos), quat=list(quat), gravcomp=1.0)
     body.add_freejoint(name=f"{name}:joint")
+    if kind == "pot":
+        add_pot_geoms(body, name, collide=False)
+        return
+    shape = SHAPES[kind]
     r, g, b, _ = shape.rgba
     body.add_geom(
         name=name, type=shape.type, size=list(shape.size), mass=0.01, rgba=[r, g, b, 0.35],
@@ -69,10 +85,17 @@ def add_goal(scene: mujoco.MjSpec, name: str, kind: str, pos: tuple[float, float
 TABLE_RGBA = (0.55, 0.42, 0.3, 1.0)
 
 
-def add_table(scene: mujoco.MjSpec, size: tuple[float, float, float], friction: float = 1.0) -> None:
-    """A static box table ``size = (x, y, z)`` metres (full extents), its top at ``z``, centred at x = y = 0."""
+def add_table(
+    scene: mujoco.MjSpec,
+    size: tuple[float, float, float],
+    friction: float = 1.0,
+    center: tuple[float, float] = (0.0, 0.0),
+) -> None:
+    """A static box table ``size = (x, y, z)`` metres (full extents), its top at ``z``, centred over
+    ``center = (x, y)``."""
     x, y, z = size
+    cx, cy = center
     scene.worldbody.add_geom(
-        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5 * x, 0.5 * y, 0.5 * z], pos=[0.0, 0.0, 0.5 * z],
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5 * x, 0.5 * y, 0.5 * z], pos=[cx, cy, 0.5 * z],
         rgba=list(TABLE_RGBA), condim=4, contype=1, conaffinity=1, friction=[friction, 0.005, 0.0001],
     )  # fmt: skip

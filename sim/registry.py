@@ -18,7 +18,9 @@ from sim.tasks.catch import (
     TwoCatchAbreast,
     TwoCatchUnderarm,
 )
+from sim.tasks.grasp_and_place import GraspAndPlace, GraspAndPlaceEgg
 from sim.tasks.hand_over import HandOver
+from sim.tasks.lift_underarm import LiftUnderarm
 from sim.tasks.shadow_hand import ShadowHand
 from sim.tasks.table import BlockStack, PushBlock
 from sim.vec import VecEnv
@@ -37,6 +39,9 @@ TASKS: dict[str, type[Task]] = {
         TwoCatchAbreast,
         PushBlock,
         BlockStack,
+        GraspAndPlace,
+        GraspAndPlaceEgg,
+        LiftUnderarm,
     )
 }
 
@@ -49,8 +54,10 @@ SEEN_TASKS = (
     "TwoCatchUnderarm",
     "PushBlock",
     "BlockStack",
+    "GraspAndPlace",
+    "LiftUnderarm",
 )
-UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast")
+UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "GraspAndPlaceEgg")
 
 GYM_NAMESPACE = "DexPrefs"
 

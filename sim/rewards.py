@@ -128,3 +128,81 @@ def block_stack_success(d1: Array, d2: Array, z1: Array, s1_z: float) -> NDArray
     """BlockStack: the stack term exceeds 1, i.e. both blocks within 0.07 m of ``s1``/``s2`` and the
     top block within 0.03 m of ``s1``'s height."""
     return block_stack_terms(d1, d2, z1, s1_z)[1] > 1.0
+
+
+GRASP_AND_PLACE_SUCCESS_DIST = 0.2
+"""GraspAndPlace: success when the block is within 0.2 m of the bucket point."""
+
+GRASP_AND_PLACE_RESET_FD = 1.1
+"""GraspAndPlace (fork): the episode resets when either hand's ``fd ≥ 1.1`` m."""
+
+GRASP_AND_PLACE_EGG_RESET_FD = 1.3
+"""GraspAndPlaceEgg (fork): ``fd ≥ 1.3`` m."""
+
+GRASP_AND_PLACE_RESET_DIST = 0.5
+"""GraspAndPlace (fork): the episode also resets when the block is 0.5 m or more from the bucket."""
+
+GRASP_REST_Z = 0.625
+"""The fork's block rest height in ``grasp_rew`` (a 0.05 m cube on the 0.6 m table)."""
+
+
+def _signed_square(x: Array) -> Array:
+    return np.sign(x) * x**2
+
+
+def grasp_and_place_reward(fd_r: Array, fd_l: Array, bucket: Array, block: Array, bucket_up: Array) -> Array:
+    """GraspAndPlace (fork's shaped reward): ``r_R + r_L + rot + up + bucket_up + grasp`` with
+
+    - ``r_R = clip(−0.5·fd_R, −0.75, −0.25)``, ``r_L = clip(−0.5·fd_L, −0.75, −0.2)`` (hand 0's
+      fingertips to the bucket point, hand 1's to the block);
+    - ``rot = 5·sgn(c1)·c1²``, ``c1 = u · (block − bucket)/‖block − bucket‖`` with ``u`` the bucket's
+      up axis in the world (``bucket_up [N, 3]``): 5 with the block straight above the bucket point;
+    - ``bucket_up = sgn(c2)·c2²``, ``c2 = u_z`` (1 for an upright bucket);
+    - ``up = (2 − 5·‖block − bucket‖)·(rot + 1)``;
+    - ``grasp = 50·min(|block_z − 0.625|, 0.1)`` (up to 5 for lifting the block 0.1 m).
+
+    ``bucket`` and ``block`` are ``[N, 3]`` points.
+    """
+    r_r = np.clip(-0.5 * fd_r, -0.75, -0.25)
+    r_l = np.clip(-0.5 * fd_l, -0.75, -0.2)
+    rel = block - bucket
+    dist = np.linalg.norm(rel, axis=-1)
+    c1 = np.sum(bucket_up * rel, axis=-1) / np.maximum(dist, 1e-9)
+    rot = 5.0 * _signed_square(c1)
+    upright = _signed_square(bucket_up[..., 2])
+    up = (2.0 - 5.0 * dist) * (rot + 1.0)
+    grasp = 50.0 * np.minimum(np.abs(block[..., 2] - GRASP_REST_Z), 0.1)
+    return r_r + r_l + rot + up + upright + grasp
+
+
+def grasp_and_place_success(dist: Array) -> NDArray[np.bool_]:
+    """GraspAndPlace: ``‖bucket − block‖ < 0.2``."""
+    return dist < GRASP_AND_PLACE_SUCCESS_DIST
+
+
+LIFT_SUCCESS_DIST = 0.05
+"""LiftUnderarm: success when the pot is within 0.05 m of its goal."""
+
+LIFT_GRIP_DIST = 0.08
+"""LiftUnderarm: the lift term counts once both palms are within 0.08 m of their handles."""
+
+LIFT_RESET_HANDLE_DIST = 0.2
+"""LiftUnderarm: the episode resets when either palm is 0.2 m or more from its handle."""
+
+LIFT_RESET_Z = 0.3
+"""LiftUnderarm: the episode resets when the pot's z ≤ 0.3 m."""
+
+
+def lift_underarm_reward(d_r: Array, d_l: Array, d: Array) -> Array:
+    """LiftUnderarm: ``0.2 − d_R − d_L + [d_R < 0.08 ∧ d_L < 0.08]·3·(0.385 − d)``.
+
+    ``d_X`` is hand X's palm point's distance to its handle, ``d`` the pot's distance to its goal
+    (0.4 m above the start, so the gated term is −0.045 at the start and 1.155 at the goal).
+    """
+    lift = np.where((d_r < LIFT_GRIP_DIST) & (d_l < LIFT_GRIP_DIST), 3.0 * (0.385 - d), 0.0)
+    return 0.2 - d_r - d_l + lift
+
+
+def lift_underarm_success(d: Array) -> NDArray[np.bool_]:
+    """LiftUnderarm: ``d < 0.05``."""
+    return d < LIFT_SUCCESS_DIST

@@ -38,8 +38,8 @@ class ObjectSlot:
     """One manipulated object: its kind, start position, target position and rotation sampler.
 
     ``rotation`` is ``"random"`` (Bi-DexHands ``randomize_rotation``), ``"pen"``
-    (``randomize_rotation_pen``) or ``"none"`` (identity, for blocks that start square on a table);
-    it draws both the start and the goal orientation.
+    (``randomize_rotation_pen``) or ``"none"`` (the fixed orientation ``quat``, for objects that start
+    at rest on a table); it draws both the start and the goal orientation.
     ``marker_offset`` displaces only the drawn goal marker (ShadowHand shows it beside the hand).
     """
 
@@ -48,6 +48,8 @@ class ObjectSlot:
     goal_pos: tuple[float, float, float]
     rotation: str = "random"
     marker_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    """Start and goal orientation (wxyz) when ``rotation`` is ``"none"``."""
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,8 @@ class TaskConfig:
     table: tuple[float, float, float] | None = None
     """A static table of these full extents (x, y, z) m with its top at z, centred at x = y = 0
     (Bi-DexHands' ``create_box``); None for no table."""
+    table_center: tuple[float, float] = (0.0, 0.0)
+    """Floor point (x, y) under the table's centre."""
 
 
 @dataclass
@@ -119,11 +123,9 @@ class ResetSample:
 def _rotation(kind: str, r0: float, r1: float) -> F64:
     """Bi-DexHands' start/goal orientation samplers from two numbers in [-1, 1] (scalar, fast path).
 
-    ``random``: ``q(x, π·r0) ⊗ q(y, π·r1)``; ``pen``: ``q(x, π/2 + 0.3·r0) ⊗ q(z, π·r0)``;
-    ``none``: the identity.
+    ``random``: ``q(x, π·r0) ⊗ q(y, π·r1)``; ``pen``: ``q(x, π/2 + 0.3·r0) ⊗ q(z, π·r0)``
+    (``none`` is the slot's fixed ``quat``, `ObjectSlot`).
     """
-    if kind == "none":
-        return np.array([1.0, 0.0, 0.0, 0.0])
     if kind == "pen":
         a, b = 0.5 * (0.5 * math.pi + 0.3 * r0), 0.5 * math.pi * r0
         ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
@@ -162,13 +164,13 @@ class Task:
         """The MjSpec of one environment's scene."""
         scene = new_scene()
         if self.config.table is not None:
-            add_table(scene, self.config.table)
+            add_table(scene, self.config.table, center=self.config.table_center)
         for hand in self.config.hands:
             add_hand(scene, hand)
         for k, obj in enumerate(self.config.objects):
-            add_object(scene, f"object{k}", obj.kind, obj.pos)
+            add_object(scene, f"object{k}", obj.kind, obj.pos, obj.quat)
             marker = tuple(np.add(obj.goal_pos, obj.marker_offset))
-            add_goal(scene, f"goal{k}", obj.kind, marker)
+            add_goal(scene, f"goal{k}", obj.kind, marker, obj.quat)
         return scene
 
     def build_model(self) -> mujoco.MjModel:
@@ -294,16 +296,22 @@ class Task:
             r = 2.0 * u[n_joint + 7 * k : n_joint + 7 * (k + 1)] - 1.0  # 7 numbers in [-1, 1)
             a, g = ix.obj_qadr[k], ix.goal_qadr[k]
             qpos[a : a + 3] = ix.obj_pos0[k] + cfg.pos_noise * r[:3]
-            qpos[a + 3 : a + 7] = _rotation(obj.rotation, r[3], r[4])
-            goal_quat[k] = _rotation(obj.rotation, r[5], r[6])
+            if obj.rotation == "none":
+                qpos[a + 3 : a + 7] = goal_quat[k] = obj.quat
+            else:
+                qpos[a + 3 : a + 7] = _rotation(obj.rotation, r[3], r[4])
+                goal_quat[k] = _rotation(obj.rotation, r[5], r[6])
             qpos[g : g + 3] = ix.marker_pos0[k]
             qpos[g + 3 : g + 7] = goal_quat[k]
         return ResetSample(qpos=qpos, goal_pos=goal_pos, goal_quat=goal_quat)
 
     def sample_goal_quat(self, k: int, rng: np.random.Generator) -> F64:
         """A new goal orientation for object ``k`` (ShadowHand draws one after each goal reached)."""
+        obj = self.config.objects[k]
+        if obj.rotation == "none":
+            return np.array(obj.quat)
         r = 2.0 * rng.random(2) - 1.0
-        return _rotation(self.config.objects[k].rotation, r[0], r[1])
+        return _rotation(obj.rotation, r[0], r[1])
 
     # ------------------------------------------------------------------ batched reads
     def joint_pos(self, qpos: F64) -> F64:

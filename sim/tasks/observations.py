@@ -9,9 +9,10 @@ Per hand (`hand_segments`): 24 joint positions scaled to [-1, 1], 0.2·joint vel
 actuator forces, 5 fingertips × (pos 3, quat xyzw 4, linvel 3, angvel 3), 10·fingertip force/torque
 (5 × 6), then for a free base the hand root position and Euler angles, then the hand's last actions.
 Per object (`object_segments`): pose 7, linvel 3, 0.2·angvel 3, goal pose 7 and ``q_obj ⊗ q_goal*`` 4
-(quaternions xyzw). Tasks with their own object block (the table tasks) assemble it from
-`object_state_segments`, `object_pos_segment`, `goal_pos_segment` and `zero_segment`. Observations
-are clipped to ±5.
+(quaternions xyzw). Tasks with their own object block (the table tasks, GraspAndPlace, LiftUnderarm)
+assemble it from `object_state_segments`, `object_pose_segment`, `object_pos_segment`,
+`object_point_segment`, `goal_pos_segment`, `constant_segment` and `zero_segment`. Observations are
+clipped to ±5.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ class Segment:
 
     ``kind`` is ``lin``, ``jpos`` (linear, then clipped to [-1, 1]) or a nonlinear term: ``euler``
     (of the wxyz quaternion at ``src``), ``angvel`` (``aux`` local angular velocity rotated by the
-    quaternion at ``src``) or ``qdiff`` (``q_src ⊗ q_aux*``, xyzw).
+    quaternion at ``src``), ``qdiff`` (``q_src ⊗ q_aux*``, xyzw) or ``point`` (the world position of
+    the body-frame point ``offset`` on the body at position ``src``, wxyz orientation ``aux``).
     """
 
     kind: str
@@ -57,7 +59,7 @@ class Segment:
 
 def segment_width(seg: Segment) -> int:
     """Observation columns `seg` fills."""
-    return {"euler": 3, "angvel": 3, "qdiff": 4}.get(seg.kind, len(seg.src))
+    return {"euler": 3, "angvel": 3, "qdiff": 4, "point": 3}.get(seg.kind, len(seg.src))
 
 
 def source_offsets(model: mujoco.MjModel, act_dim: int, n_objects: int) -> dict[str, int]:
@@ -97,10 +99,26 @@ def object_state_segments(index: IndexTables, src: dict[str, int], k: int) -> li
     """Object ``k``'s pose 7 (xyzw), linvel 3 and 0.2·angvel 3 (world): Bi-DexHands' 13-column block."""
     q, v = index.obj_qadr[k] + src["qpos"], index.obj_vadr[k] + src["qvel"]
     return [
-        Segment("lin", q + np.array([0, 1, 2, 4, 5, 6, 3])),
+        object_pose_segment(index, src, k),
         Segment("lin", v + np.arange(3)),
         Segment("angvel", q + np.arange(3, 7), aux=v + np.arange(3, 6)),
     ]
+
+
+def object_pose_segment(index: IndexTables, src: dict[str, int], k: int) -> Segment:
+    """Object ``k``'s position and xyzw orientation (7 columns)."""
+    return Segment("lin", index.obj_qadr[k] + src["qpos"] + np.array([0, 1, 2, 4, 5, 6, 3]))
+
+
+def object_point_segment(
+    index: IndexTables, src: dict[str, int], k: int, offset: tuple[float, float, float]
+) -> Segment:
+    """World position of the point ``offset`` (object ``k``'s frame) on object ``k`` (3 columns):
+    Bi-DexHands' handle points ``pos + quat_apply(rot, offset)``."""
+    q = index.obj_qadr[k] + src["qpos"]
+    return Segment(
+        "point", q + np.arange(3), offset=np.array(offset, dtype=np.float64), aux=q + np.arange(3, 7)
+    )
 
 
 def object_pos_segment(index: IndexTables, src: dict[str, int], k: int) -> Segment:
@@ -113,10 +131,16 @@ def goal_pos_segment(src: dict[str, int], k: int) -> Segment:
     return Segment("lin", src["goal_pos"] + 3 * k + np.arange(3))
 
 
+def constant_segment(values: NDArray[np.float64] | list[float]) -> Segment:
+    """Columns that always hold ``values`` (the pose of a static object, GraspAndPlace's bucket)."""
+    vals = np.asarray(values, dtype=np.float64)
+    return Segment("lin", np.zeros(vals.size, dtype=np.int64), 0.0, vals)
+
+
 def zero_segment(width: int) -> Segment:
     """``width`` columns that are always 0: Bi-DexHands' unused tail of ``obs_buf`` (PushBlock and
     BlockStack declare 428 observations and fill fewer)."""
-    return Segment("lin", np.zeros(width, dtype=np.int64), 0.0)
+    return constant_segment(np.zeros(width))
 
 
 def object_segments(index: IndexTables, src: dict[str, int], k: int) -> list[Segment]:
@@ -141,6 +165,8 @@ class ObsPlan:
     """``[n_hands, 24]`` observation columns of the scaled joint positions (clipped to [-1, 1])."""
     nonlinear: Nonlinear
     """Per nonlinear kind present: (observation columns, ``src`` columns, ``aux`` columns), stacked."""
+    point_offsets: F64
+    """``[n_points, 3]`` body-frame offsets of the ``point`` segments, in the order of ``nonlinear["point"]``."""
 
     @classmethod
     def build(cls, segments: list[Segment], obs_dim: int, name: str = "") -> ObsPlan:
@@ -148,14 +174,17 @@ class ObsPlan:
         src, scale, offset = [], [], []
         jpos_cols: list[NDArray[np.int64]] = []
         nonlinear: dict[str, list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]]] = {
-            "euler": [], "angvel": [], "qdiff": []
+            "euler": [], "angvel": [], "qdiff": [], "point": []
         }  # fmt: skip
+        point_offsets: list[F64] = []
         col = 0
         for seg in segments:
             width = segment_width(seg)
             cols = np.arange(col, col + width)
             if seg.kind in nonlinear:
                 nonlinear[seg.kind].append((cols, seg.src, seg.aux))
+                if seg.kind == "point":
+                    point_offsets.append(np.broadcast_to(seg.offset, (3,)))
                 src.append(np.zeros(width, dtype=np.int64))
                 scale.append(np.zeros(width))
                 offset.append(np.zeros(width))
@@ -173,6 +202,7 @@ class ObsPlan:
             lin_scale=np.concatenate(scale),
             lin_offset=np.concatenate(offset),
             joint_cols=np.stack(jpos_cols),  # [n_hands, 24]
+            point_offsets=np.array(point_offsets, dtype=np.float64).reshape(-1, 3),
             nonlinear={
                 kind: tuple(np.stack(parts) for parts in zip(*entries, strict=True))
                 for kind, entries in nonlinear.items()
@@ -208,5 +238,11 @@ class ObsPlan:
         if "qdiff" in self.nonlinear:
             cols, quat, goal = self.nonlinear["qdiff"]
             obs[:, cols] = R.wxyz_to_xyzw(R.quat_mul(src[:, quat], R.quat_conj(src[:, goal])))
+        if "point" in self.nonlinear:
+            cols, pos, quat = self.nonlinear["point"]
+            q = src[:, quat]  # [N, n_points, 4]
+            obs[:, cols] = src[:, pos] + R.quat_rotate(
+                q, np.broadcast_to(self.point_offsets, q.shape[:-1] + (3,))
+            )
         np.clip(obs, -OBS_CLIP, OBS_CLIP, out=obs)
         return obs.astype(np.float32)

@@ -46,8 +46,8 @@ CUBE_REST_Z = TABLE_HEIGHT + 0.025
 class TableTask(Task):
     """Two hands, two blocks on a table; reward and success from fingertip distances and block poses.
 
-    Subclasses give `_object_obs`, `_reward` and `_score`; termination is ``fd ≥ reset_fd`` for
-    either hand (plus the time-out).
+    Subclasses give `_object_obs`, `_reward` and `_score` (and `fd_targets` where a hand's ``fd``
+    is not to its own block); termination is ``fd ≥ reset_fd`` for either hand (plus the time-out).
     """
 
     object_obs_dim: ClassVar[int] = 30
@@ -69,11 +69,16 @@ class TableTask(Task):
         used = sum(segment_width(seg) for seg in objs)
         return segs + objs + [zero_segment(self.object_obs_dim - used)]
 
+    def fd_targets(self, obj_pos: F64) -> F64:
+        """The point each hand's ``fd`` is measured to, ``[N, n_hands, 3]``: its own block."""
+        return obj_pos
+
     def finger_distances(self, st: BatchState, obj_pos: F64) -> F64:
-        """``fd`` of each hand to its own block, ``[N, n_hands]``."""
+        """``fd`` of each hand to its target point (`fd_targets`), ``[N, n_hands]``."""
         tips = self.fingertip_points(st.sensordata)
+        targets = self.fd_targets(obj_pos)
         return np.stack(
-            [rewards.fingertip_distance(tips[:, h], obj_pos[:, h]) for h in range(self.n_hands)], axis=1
+            [rewards.fingertip_distance(tips[:, h], targets[:, h]) for h in range(self.n_hands)], axis=1
         )
 
     def evaluate(self, st: BatchState) -> StepResult:

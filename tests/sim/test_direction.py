@@ -8,6 +8,7 @@ import pytest
 import sim
 from sim import rotations as R
 from sim.registry import TASKS
+from sim.tasks.lift_underarm import LiftUnderarm
 from sim.tasks.table import TableTask
 
 
@@ -20,12 +21,13 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
     return R.quat_mul(q0, R.quat_from_angle_axis(t * angle, axis))
 
 
-@pytest.mark.parametrize("task", [t for t in TASKS if not issubclass(TASKS[t], TableTask)])
+@pytest.mark.parametrize("task", [t for t in TASKS if not issubclass(TASKS[t], (TableTask, LiftUnderarm))])
 def test_reward_rises_along_the_path_to_the_goal(task: str) -> None:
     """Teleport every object along start -> goal (position and orientation); reward must rise.
 
-    The table tasks pay for pushing only with the fingertips on the blocks, so the hands must come
-    along; their version is in test_table_tasks.py."""
+    The table tasks (GraspAndPlace among them) pay for moving the object only with the fingertips
+    near it, and LiftUnderarm only with both palms at the handles, so the hands must come along;
+    their versions are in test_table_tasks.py and test_grasp_lift_tasks.py."""
     env = sim.make(task, num_envs=1, seed=11)
     start = env.state.qpos[0].copy()
     rewards = []

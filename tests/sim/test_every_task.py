@@ -20,6 +20,9 @@ EXPECTED_DIMS = {
     "TwoCatchAbreast": (446, 52, 2),
     "PushBlock": (428, 52, 2),
     "BlockStack": (428, 52, 2),
+    "GraspAndPlace": (425, 52, 2),
+    "GraspAndPlaceEgg": (425, 52, 2),
+    "LiftUnderarm": (417, 52, 2),
 }
 
 N_ENVS = 2
@@ -101,8 +104,12 @@ def test_every_task(task: str) -> None:
     if task != "ShadowHand":
         assert a["done"].any(), f"{task}: no reset in {N_STEPS} random steps"
     # A done env's next observation is the first of a new episode: hand 0's last-action block is zero.
+    # The observation the final step acted on holds actions unless it was itself an episode's first
+    # (GraspAndPlace can reset after one step: its fingertips start 1.07 m from the cube, the fork's
+    # reset is at 1.1 m).
     per_hand = {20: 211, 40: 187, 52: 199}[act_dim]
     n_act = act_dim // n_hands
     for t, i in np.argwhere(a["done"]):
         assert np.all(a["obs"][t + 1, i, per_hand - n_act : per_hand] == 0.0)
-        assert np.any(a["obs"][t, i, per_hand - n_act : per_hand] != 0.0)
+        if t > 0 and not a["done"][t - 1, i]:
+            assert np.any(a["obs"][t, i, per_hand - n_act : per_hand] != 0.0)

@@ -10,11 +10,14 @@ from sim import rewards
 from sim import rotations as R
 from sim.registry import TASKS
 from sim.tasks.catch import CatchTask
+from sim.tasks.lift_underarm import LiftUnderarm
 from sim.tasks.table import TableTask
 from sim.vec import VecEnv
 
-# The object-to-goal tasks; the table tasks' fingertip-gated rules are in test_table_tasks.py.
-CATCH_TASKS = [t for t in TASKS if t != "ShadowHand" and not issubclass(TASKS[t], TableTask)]
+# The object-to-goal tasks; the table tasks' fingertip-gated rules are in test_table_tasks.py and
+# GraspAndPlace's and LiftUnderarm's (palm-gated, a pot at its goal leaves the palms behind: a reset)
+# in test_grasp_lift_tasks.py.
+CATCH_TASKS = [t for t in TASKS if t != "ShadowHand" and not issubclass(TASKS[t], (TableTask, LiftUnderarm))]
 
 
 def _at_goal(env: VecEnv) -> np.ndarray:
@@ -65,7 +68,7 @@ def test_object_at_goal_is_success_with_maximal_reward(task: str) -> None:
     env.close()
 
 
-@pytest.mark.parametrize("task", CATCH_TASKS)
+@pytest.mark.parametrize("task", [*CATCH_TASKS, "LiftUnderarm"])
 def test_dropped_object_resets(task: str) -> None:
     env = sim.make(task, num_envs=2, seed=2)
     qpos = env.state.qpos.copy()
