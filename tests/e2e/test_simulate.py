@@ -15,6 +15,9 @@ The originals train 10 iterations at lr 1e-5 from the pretrained checkpoint, so 
 policy that succeeds; the fine-tune runs 100 iterations at lr 3e-5. At 1e-4 a fresh Adam's first
 steps cost success: in one run the fine-tuned set fell from 0.67 to 0.45 (criterion -0.0374 to
 -0.0343); at 3e-5 it went from 0.67 to 0.72 (criterion -0.0374 to -0.0355, every policy better).
+With 8 rollouts per policy and 500 RM steps (this config), one run went from 0.75 to 0.73 with the
+criterion from -0.0801 to -0.0776. Each train batch holds all 192 cross-policy pairs of the 24
+originals' rollouts (3 x 8 x 8).
 """
 
 from __future__ import annotations
@@ -48,8 +51,10 @@ would not start from originals that succeed."""
 
 RM_ACCURACY = 0.6
 """Each RM's held-out accuracy against the teacher's noiseless criterion must beat this. The
-deterministic rollouts of three nearly equal policies differ less than the smoke loop's: the first
-RM scored 70.8 % and 78.5 % in two runs (195 held-out pairs), the second 80.9 % (1290)."""
+deterministic rollouts of three nearly equal policies differ less than the smoke loop's: with 10
+rollouts, 240 pairs and 1000 RM steps the first RM scored 70.8 % and 78.5 % in two runs (195
+held-out pairs), the second 80.9 % (1290); with 8 rollouts and 500 steps, 85.7 % (192 pairs, 84
+held-out pairs, all within one policy) and 83.0 % (240 pairs, 696 held out)."""
 
 
 def _child_env(tmp_path: Path) -> dict[str, str]:
