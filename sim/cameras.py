@@ -154,6 +154,11 @@ def _register_defaults() -> None:
     table = CameraPreset(elevation=-40.0, margin=1.05)
     # the static bucket is not among the fitted (moving) geoms: a wider margin keeps it in the frame
     bucket = CameraPreset(elevation=-40.0, margin=1.2)
+    # the switches' static bases are not fitted either, only their levers: steeper and wider
+    switch = CameraPreset(elevation=-50.0, margin=1.25)
+    # the door stands between the hands and where their fingers point (the fitted side view would
+    # look at it from behind): from the hands' side (+x), oblique, over the shoulders of the hands
+    door = CameraPreset(azimuth=200.0, elevation=-30.0, margin=1.15)
     side = CameraPreset(elevation=-30.0, margin=1.05)
     groups: list[tuple[CameraPreset, tuple[str, ...]]] = [
         (
@@ -171,21 +176,19 @@ def _register_defaults() -> None:
         (single, ("ShadowHand", "ReOrientation")),
         (
             table,
-            ("PushBlock", "BlockStack", "Switch", "Kettle", "SwingCup"),
+            ("PushBlock", "BlockStack", "Kettle", "SwingCup"),
         ),
         (bucket, ("GraspAndPlace", "GraspAndPlaceEgg")),
+        (switch, ("Switch",)),
         (
             side,
             (
                 "Pen",
                 "BottleCap",
                 "Scissors",
-                "DoorOpenInward",
-                "DoorOpenOutward",
-                "DoorCloseInward",
-                "DoorCloseOutward",
             ),
         ),
+        (door, ("DoorOpenInward", "DoorOpenOutward", "DoorCloseInward", "DoorCloseOutward")),
     ]
     for preset, names in groups:
         for name in names:

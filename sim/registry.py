@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import mujoco
 
+from sim.tasks.articulated import DoorCloseInward, DoorOpenInward, DoorOpenOutward, Switch
 from sim.tasks.base import Task
 from sim.tasks.catch import (
     CatchAbreast,
@@ -42,6 +43,10 @@ TASKS: dict[str, type[Task]] = {
         GraspAndPlace,
         GraspAndPlaceEgg,
         LiftUnderarm,
+        Switch,
+        DoorOpenOutward,
+        DoorOpenInward,
+        DoorCloseInward,
     )
 }
 
@@ -56,6 +61,10 @@ SEEN_TASKS = (
     "BlockStack",
     "GraspAndPlace",
     "LiftUnderarm",
+    "Switch",
+    "DoorOpenOutward",
+    "DoorOpenInward",
+    "DoorCloseInward",
 )
 UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "GraspAndPlaceEgg")
 

@@ -206,3 +206,61 @@ def lift_underarm_reward(d_r: Array, d_l: Array, d: Array) -> Array:
 def lift_underarm_success(d: Array) -> NDArray[np.bool_]:
     """LiftUnderarm: ``d < 0.05``."""
     return d < LIFT_SUCCESS_DIST
+
+
+SWITCH_REST_SUM = 1.4
+"""Switch: the fork's constant in ``1.4 − (zR + zL)``: the two button points' heights at rest."""
+
+SWITCH_SUCCESS_DROP = 0.05
+"""Switch: success when the buttons' summed drop ``1.4 − (zR + zL)`` exceeds 0.05 m."""
+
+
+def switch_press(z_r: Array, z_l: Array) -> Array:
+    """Switch: ``1.4 − (zR + zL)``, the summed drop of the two button points below their rest height."""
+    return SWITCH_REST_SUM - (z_r + z_l)
+
+
+def switch_reward(fd_r: Array, fd_l: Array, z_r: Array, z_l: Array) -> Array:
+    """Switch (fork): ``2 − fd_R − fd_L + 50·(1.4 − (zR + zL))``, with raw fingertip distances
+    (the docs' ``exp(−10·fd)`` is not in the code) and ``zX`` the height of switch X's button point."""
+    return 2.0 - fd_r - fd_l + 50.0 * switch_press(z_r, z_l)
+
+
+def switch_success(z_r: Array, z_l: Array) -> NDArray[np.bool_]:
+    """Switch: ``1.4 − (zR + zL) > 0.05``."""
+    return switch_press(z_r, z_l) > SWITCH_SUCCESS_DROP
+
+
+DOOR_GATE_FD = 0.5
+"""Door tasks: the handle term counts once both hands' ``fd < 0.5``."""
+
+DOOR_SUCCESS_DY = 0.5
+"""Door tasks: the handles' y distance ``|yR − yL|`` is compared with 0.5 m (open: above, close: below)."""
+
+DOOR_RESET_FD = 1.5
+"""Door tasks: the episode resets when either hand's ``fd ≥ 1.5`` m."""
+
+
+def door_open_reward(fd_r: Array, fd_l: Array, y_r: Array, y_l: Array, scale: float = 2.0) -> Array:
+    """DoorOpenOutward / DoorOpenInward: ``2 − fd_R − fd_L + [fd_R < 0.5 ∧ fd_L < 0.5]·scale·|yR − yL|``.
+
+    ``yX`` is the y coordinate of leaf X's handle point; ``scale`` is 2 (the fork's DoorOpenInward: 5).
+    """
+    gate = (fd_r < DOOR_GATE_FD) & (fd_l < DOOR_GATE_FD)
+    return 2.0 - fd_r - fd_l + np.where(gate, scale * np.abs(y_r - y_l), 0.0)
+
+
+def door_close_reward(fd_r: Array, fd_l: Array, y_r: Array, y_l: Array) -> Array:
+    """DoorCloseInward: ``2 − fd_R − fd_L + [fd_R < 0.5 ∧ fd_L < 0.5]·(1 − 2·|yR − yL|)``."""
+    gate = (fd_r < DOOR_GATE_FD) & (fd_l < DOOR_GATE_FD)
+    return 2.0 - fd_r - fd_l + np.where(gate, 1.0 - 2.0 * np.abs(y_r - y_l), 0.0)
+
+
+def door_open_success(y_r: Array, y_l: Array) -> NDArray[np.bool_]:
+    """Door open tasks: ``|yR − yL| > 0.5``."""
+    return np.abs(y_r - y_l) > DOOR_SUCCESS_DY
+
+
+def door_close_success(y_r: Array, y_l: Array) -> NDArray[np.bool_]:
+    """Door close tasks: ``|yR − yL| < 0.5``."""
+    return np.abs(y_r - y_l) < DOOR_SUCCESS_DY

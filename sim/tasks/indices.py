@@ -131,10 +131,17 @@ class IndexTables:
             s_mount_pos.append(sens(f"{p}mount_pos"))
             s_mount_quat.append(sens(f"{p}mount_quat"))
             s_palm.append(sens(f"{p}palm_pos"))
-        obj_qadr = np.array([model.jnt_qposadr[jid(f"object{k}:joint")] for k in range(n_objects)])
-        obj_vadr = np.array([model.jnt_dofadr[jid(f"object{k}:joint")] for k in range(n_objects)])
-        goal_qadr = np.array([model.jnt_qposadr[jid(f"goal{k}:joint")] for k in range(n_objects)])
-        goal_pos0 = np.array([obj.goal_pos for obj in config.objects], dtype=np.float64)
+        # int64 and [n, 3] even without free objects (the articulated tasks have none)
+        obj_qadr = np.array(
+            [model.jnt_qposadr[jid(f"object{k}:joint")] for k in range(n_objects)], dtype=np.int64
+        )
+        obj_vadr = np.array(
+            [model.jnt_dofadr[jid(f"object{k}:joint")] for k in range(n_objects)], dtype=np.int64
+        )
+        goal_qadr = np.array(
+            [model.jnt_qposadr[jid(f"goal{k}:joint")] for k in range(n_objects)], dtype=np.int64
+        )
+        goal_pos0 = np.array([obj.goal_pos for obj in config.objects], dtype=np.float64).reshape(-1, 3)
         return cls(
             hand_qadr=hand_qadr,
             hand_dadr=hand_dadr,
@@ -162,7 +169,7 @@ class IndexTables:
             goal_qadr=goal_qadr,
             obj_pos_cols=obj_qadr[:, None] + np.arange(3),
             obj_quat_cols=obj_qadr[:, None] + np.arange(3, 7),
-            obj_pos0=np.array([obj.pos for obj in config.objects], dtype=np.float64),
+            obj_pos0=np.array([obj.pos for obj in config.objects], dtype=np.float64).reshape(-1, 3),
             goal_pos0=goal_pos0,
-            marker_pos0=goal_pos0 + np.array([obj.marker_offset for obj in config.objects]),
+            marker_pos0=goal_pos0 + np.array([obj.marker_offset for obj in config.objects]).reshape(-1, 3),
         )

@@ -23,7 +23,16 @@ EXPECTED_DIMS = {
     "GraspAndPlace": (425, 52, 2),
     "GraspAndPlaceEgg": (425, 52, 2),
     "LiftUnderarm": (417, 52, 2),
+    "Switch": (417, 52, 2),
+    "DoorOpenOutward": (417, 52, 2),
+    "DoorOpenInward": (417, 52, 2),
+    "DoorCloseInward": (417, 52, 2),
 }
+
+NO_RANDOM_RESET = {"ShadowHand", "Switch"}
+"""Tasks without a reset that 100 random steps reach: ShadowHand (EL 600, a cube that stays in the
+palm; its fall reset is tested in test_success.py) and Switch (the fork resets it on time-out only,
+after 125 steps; test_articulated_tasks.py checks that)."""
 
 N_ENVS = 2
 N_STEPS = 100
@@ -95,13 +104,12 @@ def test_every_task(task: str) -> None:
     cfg = TASKS[task].default_config()
     if cfg.dof_noise or cfg.pos_noise or any(o.rotation != "none" for o in cfg.objects):
         assert not np.array_equal(a["obs"][0], c["obs"][0]), "another seed must give another start"
-    else:  # the table tasks start every episode in the same pose, as upstream
+    else:  # the table and articulated tasks start every episode in the same pose, as upstream
         np.testing.assert_array_equal(a["obs"][0], c["obs"][0])
         assert not np.array_equal(a["obs"], c["obs"]), "another seed must give other random actions"
 
-    # Resets trigger within 100 random steps for every task but ShadowHand (EL 600, a cube that
-    # stays in the palm); ShadowHand's fall reset is tested in test_success.py.
-    if task != "ShadowHand":
+    # Resets trigger within 100 random steps for every task but those of NO_RANDOM_RESET.
+    if task not in NO_RANDOM_RESET:
         assert a["done"].any(), f"{task}: no reset in {N_STEPS} random steps"
     # A done env's next observation is the first of a new episode: hand 0's last-action block is zero.
     # The observation the final step acted on holds actions unless it was itself an episode's first
