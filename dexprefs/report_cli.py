@@ -55,21 +55,24 @@ def _stats(s: Any) -> str:
 
 def _tables(report: Any) -> list[Table]:
     pref = Table(title="Preference (eval labels)")
-    for name in ("task", "seen", "Policy+RM", "Original", "Not Sure", "labels"):
+    for name in ("task", "seen", "paper", "Policy+RM", "Original", "Not Sure", "labels"):
         pref.add_column(name, justify="left" if name == "task" else "right")
     for row in report.preference.tasks:
         pref.add_row(
             row.task,
             "seen" if row.seen else "unseen",
+            row.paper or "-",
             _pct(row.policy_rm),
             _pct(row.original),
             _pct(row.not_sure),
             str(row.labels),
         )
     pref.add_section()
-    for name in ("seen", "unseen", "total"):
+    for name, label in (("seen", "seen"), ("unseen", "unseen"), ("paper_seen", "paper's seen"),
+                        ("paper_unseen", "paper's unseen"), ("total", "total")):  # fmt: skip
         g = getattr(report.preference, name)
-        pref.add_row(name, "", _pct(g.policy_rm), _pct(g.original), _pct(g.not_sure), str(g.labels))
+        if g is not None:
+            pref.add_row(label, "", "", _pct(g.policy_rm), _pct(g.original), _pct(g.not_sure), str(g.labels))
 
     success = Table(title="Success rate (selected checkpoints, mean ± population std over seeds)")
     for name in ("task", "original", "fine-tuned"):

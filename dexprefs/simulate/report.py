@@ -175,8 +175,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         )
     lines += ["", "## Preference, Policy+RM vs Original (eval batch, all teachers)", ""]
     lines += [
-        "| iteration | task | seen | Policy+RM | Original | Not Sure | labels | decisive | p (one-sided) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| iteration | task | seen | the paper's split | Policy+RM | Original | Not Sure | labels | decisive | p (one-sided) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in summary["iterations"]:
         pref = r["preference"]
@@ -184,14 +184,15 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             continue
         for row in pref["tasks"]:
             lines.append(
-                f"| {r['k']} | {row['task']} | {row['seen']} | {_pct(row['policy_rm'])} | {_pct(row['original'])} | "
+                f"| {r['k']} | {row['task']} | {row['seen']} | {row.get('paper') or '-'} | "
+                f"{_pct(row['policy_rm'])} | {_pct(row['original'])} | "
                 f"{_pct(row['not_sure'])} | {row['labels']} | {_binomial_cells(row)} |"
             )
-        for group in ("seen", "unseen", "total"):
-            g = pref[group]
-            if g["labels"]:
+        for group in ("seen", "unseen", "paper_seen", "paper_unseen", "total"):
+            g = pref.get(group)
+            if g and g["labels"]:
                 lines.append(
-                    f"| {r['k']} | **{group}** | | {_pct(g['policy_rm'])} | {_pct(g['original'])} | "
+                    f"| {r['k']} | **{group.replace('_', ' ')}** | | | {_pct(g['policy_rm'])} | {_pct(g['original'])} | "
                     f"{_pct(g['not_sure'])} | {g['labels']} | {_binomial_cells(g)} |"
                 )
     lines += [

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -131,10 +132,33 @@ class PreferenceShares(BaseModel):
     labels: int
 
 
+PAPER_SEEN_TASKS = (
+    "ShadowHand", "HandOver", "CatchUnderarm", "CatchOver2Underarm", "CatchAbreast",
+    "TwoCatchUnderarm", "PushBlock", "BlockStack", "GraspAndPlace", "LiftUnderarm", "Switch",
+    "DoorOpenOutward", "DoorOpenInward", "DoorCloseInward",
+)  # fmt: skip
+"""The registered tasks among the paper's 17 seen ones, whose labels trained its RM
+(``sim.SEEN_TASKS``, listed here because the API process never imports sim; a test checks that
+the two agree)."""
+
+PAPER_UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "GraspAndPlaceEgg")
+"""The registered tasks among the paper's 4 unseen ones, kept out of its RM's training
+(``sim.UNSEEN_TASKS``)."""
+
+
+def paper_split(task: str) -> Literal["seen", "unseen"] | None:
+    """Where the paper put ``task``: ``seen`` (its RM trained on it), ``unseen``, or None for a
+    task outside the paper's 21."""
+    return "seen" if task in PAPER_SEEN_TASKS else "unseen" if task in PAPER_UNSEEN_TASKS else None
+
+
 class TaskPreference(PreferenceShares):
     task: str
     seen: bool
     """True when the RM that fine-tuned the policies was trained on labels of this task."""
+    paper: Literal["seen", "unseen"] | None = None
+    """The task's place in the paper's split (`paper_split`), beside ``seen``: the paper's unseen
+    tasks are those its RM never trained on, so a study that labels an unseen task shows it here."""
 
 
 class PreferenceTable(BaseModel):
@@ -144,6 +168,10 @@ class PreferenceTable(BaseModel):
     seen: PreferenceShares
     unseen: PreferenceShares
     total: PreferenceShares
+    paper_seen: PreferenceShares | None = None
+    """The tasks of the paper's seen split (``TaskPreference.paper``); null when none is here."""
+    paper_unseen: PreferenceShares | None = None
+    """The tasks of the paper's unseen split; null when none is here."""
     reward_model_id: int | None = None
     """The fine-tuning RM whose training labels define seen / unseen (null: every task unseen)."""
 

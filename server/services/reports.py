@@ -44,6 +44,7 @@ from server.schemas.reports import (
     SuccessStats,
     TaskPreference,
     TaskSuccess,
+    paper_split,
 )
 from server.services.errors import NotFound
 from server.services.evaluation import EVALUATE_TASK
@@ -170,7 +171,12 @@ def preference_table(
         tally[0 if preferred == mine else 2 if preferred is None else 1] += 1
     rows = [*tasks, *sorted(set(counts) - set(tasks))]
     per_task = [
-        TaskPreference(task=task, seen=task in seen_tasks, **_shares(*counts.get(task, [0, 0, 0])))
+        TaskPreference(
+            task=task,
+            seen=task in seen_tasks,
+            paper=paper_split(task),
+            **_shares(*counts.get(task, [0, 0, 0])),
+        )
         for task in rows
     ]
 
@@ -178,11 +184,16 @@ def preference_table(
         sums = [sum(counts.get(t, [0, 0, 0])[i] for t in selected) for i in range(3)]
         return PreferenceShares(**_shares(*sums))
 
+    paper_seen = [t for t in rows if paper_split(t) == "seen"]
+    paper_unseen = [t for t in rows if paper_split(t) == "unseen"]
+
     return PreferenceTable(
         tasks=per_task,
         seen=group([t for t in rows if t in seen_tasks]),
         unseen=group([t for t in rows if t not in seen_tasks]),
         total=group(rows),
+        paper_seen=group(paper_seen) if paper_seen else None,
+        paper_unseen=group(paper_unseen) if paper_unseen else None,
         reward_model_id=rm.id if rm is not None else None,
     )
 

@@ -332,8 +332,8 @@ def test_summary_markdown_tables_the_binomial_test_c_hf_and_diversity() -> None:
     )
     # 60 of 80 decisive labels (30 % and 10 % of 200) for the fine-tuned side.
     p = f"{binomial_p_at_least(60, 80):.2g}"
-    assert f"| 2 | HandOver | True | 30.0 % | 10.0 % | 60.0 % | 200 | 80 | {p} |" in text
-    assert f"| 2 | **total** | | 30.0 % | 10.0 % | 60.0 % | 200 | 80 | {p} |" in text
+    assert f"| 2 | HandOver | True | - | 30.0 % | 10.0 % | 60.0 % | 200 | 80 | {p} |" in text
+    assert f"| 2 | **total** | | | 30.0 % | 10.0 % | 60.0 % | 200 | 80 | {p} |" in text
     assert "| 1 | HandOver | True |" not in text  # iteration 1 has no eval batch
     assert "| 2 | HandOver | rm_finetuned | 0.5 | 80 | 0.0123 |" in text
     assert "| 1 | HandOver | original | 1.23 | 3 | 60 |" in text

@@ -49,16 +49,20 @@ def test_report_preference_success_and_consistency_against_hand_counts(
     assert preference["reward_model_id"] == loop.rm1
     hand = {t["task"]: t for t in preference["tasks"]}
     assert hand["HandOver"] == {
-        "task": "HandOver", "seen": True, "policy_rm": 0.5, "original": 0.25, "not_sure": 0.25, "labels": 4
+        "task": "HandOver", "seen": True, "paper": "seen", "policy_rm": 0.5, "original": 0.25,
+        "not_sure": 0.25, "labels": 4,
     }  # fmt: skip
+    # Unseen by this RM, but one of the paper's seen tasks: both are reported.
     assert hand["CatchUnderarm"] == {
-        "task": "CatchUnderarm", "seen": False, "policy_rm": 0.0, "original": 0.5, "not_sure": 0.5, "labels": 2
+        "task": "CatchUnderarm", "seen": False, "paper": "seen", "policy_rm": 0.0, "original": 0.5,
+        "not_sure": 0.5, "labels": 2,
     }  # fmt: skip
     assert preference["seen"] == {"policy_rm": 0.5, "original": 0.25, "not_sure": 0.25, "labels": 4}
     assert preference["unseen"] == {"policy_rm": 0.0, "original": 0.5, "not_sure": 0.5, "labels": 2}
     assert preference["total"] == pytest.approx(
         {"policy_rm": 2 / 6, "original": 2 / 6, "not_sure": 2 / 6, "labels": 6}
     )
+    assert preference["paper_seen"] == preference["total"] and preference["paper_unseen"] is None
 
     success = {row["task"]: row for row in report["success"]}
     assert success["HandOver"]["original"] == pytest.approx({"mean": 0.7, "std": 0.1, "seeds": 2})
@@ -178,3 +182,17 @@ def test_cli_report(db, settings, make_user, settings_env, sent):
     missing = runner.invoke(app, ["report", "999"])
     assert missing.exit_code == 1 and "iteration 999 does not exist" in missing.output
     assert len(missing.output.strip().splitlines()) == 1
+
+
+def test_the_papers_split_is_the_registry_s_and_names_every_task():
+    import sim
+    from server.schemas.reports import PAPER_SEEN_TASKS, PAPER_UNSEEN_TASKS, paper_split
+
+    assert (list(PAPER_SEEN_TASKS), list(PAPER_UNSEEN_TASKS)) == (
+        list(sim.SEEN_TASKS),
+        list(sim.UNSEEN_TASKS),
+    )
+    assert {task: paper_split(task) for task in ("HandOver", "GraspAndPlaceEgg", "NoSuchTask")} == {
+        "HandOver": "seen", "GraspAndPlaceEgg": "unseen", "NoSuchTask": None
+    }  # fmt: skip
+    assert all(paper_split(task) is not None for task in sim.list_tasks())
