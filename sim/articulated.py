@@ -1,15 +1,18 @@
 """Articulated task objects built from MJCF primitives: Switch's hinged-button switch and the door
-tasks' double door.
+tasks' double door (welded to the world), and the loose ones, Pen's pen with its sliding cap and
+Scissors' scissors with a hinged blade (`add_pen`, `add_scissors`: a free root body and one jointed
+child, both lying on the table).
 
 Bi-DexHands loads them from SAPIEN PartNet-Mobility URDFs (``mjcf/switch/102872``,
-``mjcf/door``); here every part is boxes (and the door's capsule handle bars) on a body with one
-hinge joint (range, damping, frictionloss), so every contact is primitive-primitive and the joint
-angle is part of ``qpos`` (a stored ``qpos`` reproduces the frame). The static parts are geoms of a
-body welded to the world, like the bucket of `sim.vessels`.
+``mjcf/door``, ``mjcf/pen``, ``mjcf/scissors/10495``); here every part is boxes (capsules for the
+door's handle bars and the pen) on a body with one hinge or slide joint (range, damping,
+frictionloss), so every contact is primitive-primitive and the joint position is part of ``qpos``
+(a stored ``qpos`` reproduces the frame). The static parts are geoms of a body welded to the world,
+like the bucket of `sim.vessels`.
 
 Each moving part carries a site at its task point (Bi-DexHands' "handle" point) and a ``framepos``
 sensor of the same name on it (``{name}:point`` for a switch, ``{name}:point0/1`` for the door's
-leaves), so the tasks read the point's world position from ``sensordata`` as they read the palm
+leaves, the pen and the scissors), so the tasks read the point's world position from ``sensordata`` as they read the palm
 points.
 
 The switch (`add_switch`): a 0.10 × 0.08 × 0.10 m base box standing on the table, its frame at
@@ -190,3 +193,195 @@ def add_door(scene: mujoco.MjSpec, name: str, pos: tuple[float, float, float], i
             )  # fmt: skip
         leaf.add_site(name=f"{name}:point{k}", pos=point, size=[0.005, 0.0, 0.0], group=3)
         add_point_sensor(scene, f"{name}:point{k}")
+
+
+# --------------------------------------------------------------------- free-floating articulated objects
+# Pen and Scissors lie loose on the table: their root body has a free joint (its pose is in ``qpos``
+# like a free object's) and one child part on a limited joint.
+
+PEN_RADIUS = 0.015
+"""Radius of the pen's barrel and cap capsules (m). One radius for both: a wider cap would hold the
+barrel off the table, the pen resting on the cap alone with its centre of mass near the cap's end."""
+PEN_BARREL = (-0.02, 0.12)
+"""The barrel's capsule segment along the pen's local y (m), from its tip to its back end."""
+PEN_CAP = (-0.14, -0.01)
+"""The cap's capsule segment along the pen's local y (m) with the cap closed (slide at 0): it covers
+the barrel's tip by 0.01 m (parent and child: MuJoCo filters their contacts)."""
+PEN_BODY_POINT = 0.07
+"""Hand 1's task point on the barrel: the pen frame + 0.07 m along its y (Bi-DexHands' offset)."""
+PEN_CAP_POINT = -0.1
+"""Hand 0's task point: the cap frame − 0.1 m along y (Bi-DexHands' offset)."""
+PEN_CAP_FRAME = 0.01
+"""The cap frame on the pen's y axis with the cap closed: it puts the two task points 0.16 m apart
+at rest, where Bi-DexHands' pull term ``5·‖hR − hL‖ − 0.8`` is 0."""
+PEN_RANGE = 0.492
+"""The cap slides 0..0.492 m along the pen's −y (the URDF's prismatic joint)."""
+PEN_DENSITY = 500.0
+"""The fork's ``object_asset_options.density``: barrel 0.057 kg, cap 0.053 kg."""
+PEN_SLIDE_DAMPING = 1.0
+"""Cap slide damping (N·s/m): a tugged cap stops within millimetres once let go."""
+PEN_SLIDE_FRICTIONLOSS = 0.5
+"""Cap slide dry friction (N): the cap stays on when the pen is knocked about, and comes off under a
+pull far below a hand's base force (≤ 83 N)."""
+PEN_TABLE_FRICTION = 0.3
+"""Sliding friction between the pen's capsules and the table or floor (plastic on wood; the fingers'
+contacts keep MuJoCo's larger-of-the-pair 1). With one friction for both, fingers pressing down on
+the lying pen press it onto the table as hard, so no press could drag the cap: the table's grip on
+the cap grows with the press exactly as the fingers' does."""
+PEN_RGBA = (0.15, 0.3, 0.75, 1.0)
+PEN_CAP_RGBA = (0.9, 0.85, 0.2, 1.0)
+
+
+def _capsule_along_y(
+    body: mujoco.MjsBody, name: str, radius: float, ends: tuple[float, float], rgba: tuple[float, ...],
+    density: float,
+) -> None:  # fmt: skip
+    body.add_geom(
+        name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[radius, 0.0, 0.0],
+        fromto=[0.0, ends[0], 0.0, 0.0, ends[1], 0.0], rgba=list(rgba), density=density, condim=4,
+        contype=1, conaffinity=1, friction=FRICTION,
+    )  # fmt: skip
+
+
+def add_pen(
+    scene: mujoco.MjSpec, name: str, pos: tuple[float, float, float], quat: tuple[float, ...]
+) -> None:
+    """A free pen ``name`` (free joint ``{name}:joint``) at ``pos`` / ``quat`` (wxyz), lying along its
+    local y: a barrel capsule (`PEN_BARREL`) and a cap ``{name}:cap`` on the slide ``{name}:slide``
+    (0..`PEN_RANGE` along −y) over its tip. Task points: ``{name}:point0`` on the cap,
+    ``{name}:point1`` on the barrel (sensors of the same names)."""
+    body = scene.worldbody.add_body(name=name, pos=list(pos), quat=list(quat))
+    body.add_freejoint(name=f"{name}:joint")
+    _capsule_along_y(body, f"{name}:barrel", PEN_RADIUS, PEN_BARREL, PEN_RGBA, PEN_DENSITY)
+    body.add_site(name=f"{name}:point1", pos=[0.0, PEN_BODY_POINT, 0.0], size=[0.005, 0.0, 0.0], group=3)
+    cap = body.add_body(name=f"{name}:cap", pos=[0.0, PEN_CAP_FRAME, 0.0])
+    cap.add_joint(
+        name=f"{name}:slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0.0, -1.0, 0.0], range=[0.0, PEN_RANGE],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE, damping=PEN_SLIDE_DAMPING,
+        frictionloss=PEN_SLIDE_FRICTIONLOSS, solimp_limit=list(LIMIT_SOLIMP),
+    )  # fmt: skip
+    lo, hi = PEN_CAP
+    _capsule_along_y(
+        cap, f"{name}:cap", PEN_RADIUS, (lo - PEN_CAP_FRAME, hi - PEN_CAP_FRAME), PEN_CAP_RGBA, PEN_DENSITY
+    )
+    cap.add_site(name=f"{name}:point0", pos=[0.0, PEN_CAP_POINT, 0.0], size=[0.005, 0.0, 0.0], group=3)
+    add_point_sensor(scene, f"{name}:point0")
+    add_point_sensor(scene, f"{name}:point1")
+    # the pen's contacts with the world body's geoms (table, floor) are explicit pairs with the
+    # table friction; the automatic ones are excluded so that each such contact exists once
+    for part in (name, f"{name}:cap"):
+        scene.add_exclude(bodyname1="world", bodyname2=part)
+    for geom in (f"{name}:barrel", f"{name}:cap"):
+        for world_geom in ("table", "floor"):
+            scene.add_pair(
+                geomname1=geom, geomname2=world_geom, condim=4,
+                friction=[PEN_TABLE_FRICTION, PEN_TABLE_FRICTION, 0.005, 0.0001, 0.0001],
+            )  # fmt: skip
+
+
+def pen_point_distance(q: np.ndarray) -> np.ndarray:
+    """``‖hR − hL‖`` of the pen's two task points with the cap slid ``q`` m out (0.16 + q)."""
+    return PEN_BODY_POINT - (PEN_CAP_FRAME + PEN_CAP_POINT) + np.asarray(q)
+
+
+SCISSORS_RANGE = (-0.597, 0.4)
+"""The hinge's range (rad), the URDF's revolute ``joint_0``; the blades are closed at −0.597 and
+``q + 0.597`` is the angle between them."""
+SCISSORS_START = -0.59
+"""The hinge angle at reset (the fork's): the blades 0.007 rad apart, closed."""
+SCISSORS_HALF_T = 0.004
+"""Half the thickness of a blade and an arm (m); the second blade lies on top of the first."""
+SCISSORS_BLADE_HALF = (0.08, 0.012)
+"""Half length and half width of a blade (m): 0.16 m from the pivot along −x."""
+SCISSORS_RING_CENTRE = (0.14, 0.05)
+"""The first ring's centre in the scissors frame (m), the second's mirrored in y; the task points."""
+SCISSORS_RING_HALF = 0.04
+"""Half the outer width of a square ring (m): a 0.06 m hole inside 0.01 m bars, wide enough for two
+or three of the Shadow Hand's ~0.02 m fingers to poke into."""
+SCISSORS_RING_BAR = 0.005
+SCISSORS_RING_HALF_HEIGHT = 0.008
+"""Rings are 0.016 m tall (the blades 0.008 m), an edge for the fingers to hook; both stand on the table."""
+SCISSORS_DENSITY = 1000.0
+"""0.084 kg per half."""
+SCISSORS_DAMPING = 0.01
+"""Hinge damping (N·m·s/rad)."""
+SCISSORS_FRICTIONLOSS = 0.005
+"""Hinge dry friction (N·m): 0.04 N at a ring, so the blades stay as they are left at zero action."""
+SCISSORS_ARMATURE = 0.001
+SCISSORS_RGBA = (0.75, 0.76, 0.8, 1.0)
+SCISSORS_HANDLE_RGBA = ((0.85, 0.25, 0.2, 1.0), (0.2, 0.35, 0.8, 1.0))
+
+
+def _scissors_half(
+    body: mujoco.MjsBody, name: str, side: float, blade_z: float, rgba: tuple[float, float, float, float]
+) -> None:
+    """One half on ``body``: a blade along −x at height ``blade_z``, an arm from the pivot to the
+    ring on the ``side`` (±1) of y, and the square ring standing on the table (its bars' bottoms at
+    the frame's −`SCISSORS_HALF_T`)."""
+    common = {"condim": 4, "contype": 1, "conaffinity": 1, "friction": FRICTION, "density": SCISSORS_DENSITY}
+    t = SCISSORS_HALF_T
+    bl, bw = SCISSORS_BLADE_HALF
+    body.add_geom(
+        name=f"{name}:blade", type=BOX, size=[bl, bw, t], pos=[-bl, 0.0, blade_z], rgba=list(SCISSORS_RGBA),
+        **common,
+    )  # fmt: skip
+    cx, cy = SCISSORS_RING_CENTRE
+    r, bar = SCISSORS_RING_HALF, SCISSORS_RING_BAR
+    # the arm: from the pivot to the ring's inner corner nearest to it
+    ex, ey = cx - r + bar, side * (cy - r + bar)
+    length, angle = math.hypot(ex, ey), math.atan2(ey, ex)
+    body.add_geom(
+        name=f"{name}:arm", type=BOX, size=[0.5 * length, 0.005, t], pos=[0.5 * ex, 0.5 * ey, blade_z],
+        quat=[math.cos(0.5 * angle), 0.0, 0.0, math.sin(0.5 * angle)], rgba=list(rgba), **common,
+    )  # fmt: skip
+    hz = SCISSORS_RING_HALF_HEIGHT
+    z = hz - t
+    bars = {
+        "near": ((bar, r, hz), (cx - r + bar, side * cy)),
+        "far": ((bar, r, hz), (cx + r - bar, side * cy)),
+        "in": ((r - 2 * bar, bar, hz), (cx, side * (cy - r + bar))),
+        "out": ((r - 2 * bar, bar, hz), (cx, side * (cy + r - bar))),
+    }
+    for part, (size, (x, y)) in bars.items():
+        body.add_geom(
+            name=f"{name}:ring_{part}", type=BOX, size=list(size), pos=[x, y, z], rgba=list(rgba), **common
+        )
+
+
+def add_scissors(
+    scene: mujoco.MjSpec, name: str, pos: tuple[float, float, float], quat: tuple[float, ...]
+) -> None:
+    """Free scissors ``name`` (free joint ``{name}:joint``) lying flat with their frame (the pivot, at
+    the lower blade's mid-height) at ``pos`` / ``quat``: the lower half on the root body, its ring on
+    +y (task point ``{name}:point0``), and the upper half ``{name}:blade1`` on the vertical hinge
+    ``{name}:hinge``, its ring on −y (``{name}:point1``). The blades point along −x, the rings along
+    +x. Opening (``q`` up from −0.597) swings the upper half clockwise seen from above: its ring
+    towards −y, its blade towards +y."""
+    body = scene.worldbody.add_body(name=name, pos=list(pos), quat=list(quat))
+    body.add_freejoint(name=f"{name}:joint")
+    _scissors_half(body, f"{name}:half0", 1.0, 0.0, SCISSORS_HANDLE_RGBA[0])
+    cx, cy = SCISSORS_RING_CENTRE
+    ring_z = SCISSORS_RING_HALF_HEIGHT - SCISSORS_HALF_T
+    body.add_site(name=f"{name}:point0", pos=[cx, cy, ring_z], size=[0.005, 0.0, 0.0], group=3)
+    # the upper half's frame is turned so that the hinge's lower limit is the closed pose
+    lo, hi = SCISSORS_RANGE
+    blade = body.add_body(name=f"{name}:blade1", quat=[math.cos(0.5 * lo), 0.0, 0.0, math.sin(0.5 * lo)])
+    blade.add_joint(
+        name=f"{name}:hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 0.0, -1.0],
+        range=[math.degrees(lo), math.degrees(hi)], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        damping=SCISSORS_DAMPING, frictionloss=SCISSORS_FRICTIONLOSS, armature=SCISSORS_ARMATURE,
+        solimp_limit=list(LIMIT_SOLIMP),
+    )  # fmt: skip
+    _scissors_half(blade, f"{name}:half1", -1.0, 2.0 * SCISSORS_HALF_T, SCISSORS_HANDLE_RGBA[1])
+    blade.add_site(name=f"{name}:point1", pos=[cx, -cy, ring_z], size=[0.005, 0.0, 0.0], group=3)
+    add_point_sensor(scene, f"{name}:point0")
+    add_point_sensor(scene, f"{name}:point1")
+
+
+def scissors_point1(q: np.ndarray) -> np.ndarray:
+    """The upper ring's task point (x, y) in the scissors frame at hinge angle ``q``: the closed
+    ring's centre turned clockwise by ``q + 0.597``."""
+    theta = np.asarray(q) - SCISSORS_RANGE[0]
+    cx, cy = SCISSORS_RING_CENTRE
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c * cx - s * cy, -s * cx - c * cy], axis=-1)

@@ -160,6 +160,9 @@ def _register_defaults() -> None:
     # look at it from behind): from the hands' side (+x), oblique, over the shoulders of the hands
     door = CameraPreset(azimuth=200.0, elevation=-30.0, margin=1.15)
     side = CameraPreset(elevation=-30.0, margin=1.05)
+    # a small object lying on the table well below the hands (Pen, Scissors): the side view cuts it
+    # off at the bottom edge; steeper and wider keeps it and both hands in the frame
+    loose = CameraPreset(elevation=-45.0, margin=1.2)
     groups: list[tuple[CameraPreset, tuple[str, ...]]] = [
         (
             facing,
@@ -180,14 +183,8 @@ def _register_defaults() -> None:
         ),
         (bucket, ("GraspAndPlace", "GraspAndPlaceEgg")),
         (switch, ("Switch",)),
-        (
-            side,
-            (
-                "Pen",
-                "BottleCap",
-                "Scissors",
-            ),
-        ),
+        (side, ("BottleCap",)),
+        (loose, ("Pen", "Scissors")),
         (door, ("DoorOpenInward", "DoorOpenOutward", "DoorCloseInward", "DoorCloseOutward")),
     ]
     for preset, names in groups:

@@ -19,6 +19,7 @@ from sim.tasks.catch import (
     TwoCatchAbreast,
     TwoCatchUnderarm,
 )
+from sim.tasks.free_articulated import Pen, Scissors
 from sim.tasks.grasp_and_place import GraspAndPlace, GraspAndPlaceEgg
 from sim.tasks.hand_over import HandOver
 from sim.tasks.lift_underarm import LiftUnderarm
@@ -47,6 +48,8 @@ TASKS: dict[str, type[Task]] = {
         DoorOpenOutward,
         DoorOpenInward,
         DoorCloseInward,
+        Pen,
+        Scissors,
     )
 }
 
@@ -65,6 +68,8 @@ SEEN_TASKS = (
     "DoorOpenOutward",
     "DoorOpenInward",
     "DoorCloseInward",
+    "Pen",
+    "Scissors",
 )
 UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "GraspAndPlaceEgg")
 

@@ -264,3 +264,61 @@ def door_open_success(y_r: Array, y_l: Array) -> NDArray[np.bool_]:
 def door_close_success(y_r: Array, y_l: Array) -> NDArray[np.bool_]:
     """Door close tasks: ``|yR − yL| < 0.5``."""
     return np.abs(y_r - y_l) < DOOR_SUCCESS_DY
+
+
+PEN_GATE_FD = 0.75
+"""Pen: the pull term counts once both hands' ``fd < 0.75``."""
+
+PEN_SUCCESS = 1.5
+"""Pen: success when ``5·‖hR − hL‖ > 1.5`` (the task points 0.3 m apart)."""
+
+PEN_RESET_FD = 1.5
+"""Pen: the episode resets when either hand's ``fd ≥ 1.5`` m."""
+
+
+def pen_reward(fd_r: Array, fd_l: Array, dist: Array) -> Array:
+    """Pen: ``exp(−10·fd_R) + exp(−10·fd_L) + [fd_R < 0.75 ∧ fd_L < 0.75]·(5·‖hR − hL‖ − 0.8)``.
+
+    ``dist`` is ``‖hR − hL‖``, the distance between the cap's task point (hand 0's) and the barrel's
+    (hand 1's); the gated term is 0 at 0.16 m (the closed pen) and 0.7 at success (0.3 m).
+    """
+    gate = (fd_r < PEN_GATE_FD) & (fd_l < PEN_GATE_FD)
+    return np.exp(-10.0 * fd_r) + np.exp(-10.0 * fd_l) + np.where(gate, 5.0 * dist - 0.8, 0.0)
+
+
+def pen_success(dist: Array) -> NDArray[np.bool_]:
+    """Pen: ``5·‖hR − hL‖ > 1.5``."""
+    return 5.0 * dist > PEN_SUCCESS
+
+
+SCISSORS_GATE_FD = 0.7
+"""Scissors: the opening term counts once both hands' ``fd < 0.7``."""
+
+SCISSORS_CLOSED = -0.59
+"""Scissors: the fork's constant in ``0.59 + q``, its reset angle."""
+
+SCISSORS_SUCCESS_Q = -0.3
+"""Scissors: success when the hinge angle ``q > −0.3``."""
+
+SCISSORS_RESET_FD = 1.75
+"""Scissors: the episode resets when either hand's ``fd ≥ 1.75`` m."""
+
+SCISSORS_RESET_UP = -0.5
+"""Scissors: the episode resets when the opening term ``up_rew < −0.5``."""
+
+
+def scissors_up_rew(fd_r: Array, fd_l: Array, q: Array) -> Array:
+    """Scissors' ``up_rew``: ``[fd_R < 0.7 ∧ fd_L < 0.7]·5·(0.59 + q)`` with ``q`` the hinge angle."""
+    gate = (fd_r < SCISSORS_GATE_FD) & (fd_l < SCISSORS_GATE_FD)
+    return np.where(gate, 5.0 * (q - SCISSORS_CLOSED), 0.0)
+
+
+def scissors_reward(fd_r: Array, fd_l: Array, q: Array) -> Array:
+    """Scissors: ``2 + up_rew − fd_R − fd_L`` (`scissors_up_rew`); ``up_rew`` runs from −0.035 at the
+    hinge's lower limit −0.597 to 4.95 at its upper limit 0.4."""
+    return 2.0 + scissors_up_rew(fd_r, fd_l, q) - fd_r - fd_l
+
+
+def scissors_success(q: Array) -> NDArray[np.bool_]:
+    """Scissors: ``q > −0.3``."""
+    return q > SCISSORS_SUCCESS_Q

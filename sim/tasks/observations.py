@@ -10,7 +10,7 @@ actuator forces, 5 fingertips × (pos 3, quat xyzw 4, linvel 3, angvel 3), 10·f
 (5 × 6), then for a free base the hand root position and Euler angles, then the hand's last actions.
 Per object (`object_segments`): pose 7, linvel 3, 0.2·angvel 3, goal pose 7 and ``q_obj ⊗ q_goal*`` 4
 (quaternions xyzw). Tasks with their own object block (the table tasks, GraspAndPlace, LiftUnderarm)
-assemble it from `object_state_segments`, `object_pose_segment`, `object_pos_segment`,
+assemble it from `object_state_segments`, `free_joint_state_segments`, `object_pose_segment`, `object_pos_segment`,
 `object_point_segment`, `goal_pos_segment`, `constant_segment` and `zero_segment`. Observations are
 clipped to ±5.
 """
@@ -97,9 +97,15 @@ def hand_segments(
 
 def object_state_segments(index: IndexTables, src: dict[str, int], k: int) -> list[Segment]:
     """Object ``k``'s pose 7 (xyzw), linvel 3 and 0.2·angvel 3 (world): Bi-DexHands' 13-column block."""
-    q, v = index.obj_qadr[k] + src["qpos"], index.obj_vadr[k] + src["qvel"]
+    return free_joint_state_segments(src, int(index.obj_qadr[k]), int(index.obj_vadr[k]))
+
+
+def free_joint_state_segments(src: dict[str, int], qadr: int, vadr: int) -> list[Segment]:
+    """The 13-column pose (xyzw) / linvel / 0.2·angvel (world) block of the free joint whose qpos
+    starts at ``qadr`` and qvel at ``vadr`` (an object's, or an articulated object's root)."""
+    q, v = qadr + src["qpos"], vadr + src["qvel"]
     return [
-        object_pose_segment(index, src, k),
+        Segment("lin", q + np.array([0, 1, 2, 4, 5, 6, 3])),
         Segment("lin", v + np.arange(3)),
         Segment("angvel", q + np.arange(3, 7), aux=v + np.arange(3, 6)),
     ]

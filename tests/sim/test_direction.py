@@ -28,8 +28,8 @@ def test_reward_rises_along_the_path_to_the_goal(task: str) -> None:
     The table tasks (GraspAndPlace among them) pay for moving the object only with the fingertips
     near it, and LiftUnderarm only with both palms at the handles, so the hands must come along;
     their versions are in test_table_tasks.py and test_grasp_lift_tasks.py. The articulated tasks
-    (TableTask subclasses) have no free object to teleport; test_articulated_tasks.py presses and
-    turns their hinges."""
+    (TableTask subclasses) have no goal to teleport to; test_articulated_tasks.py presses and turns
+    their hinges, test_pen_scissors_tasks.py pulls Pen's cap and opens Scissors' blades."""
     env = sim.make(task, num_envs=1, seed=11)
     start = env.state.qpos[0].copy()
     rewards = []

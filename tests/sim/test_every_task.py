@@ -27,6 +27,8 @@ EXPECTED_DIMS = {
     "DoorOpenOutward": (417, 52, 2),
     "DoorOpenInward": (417, 52, 2),
     "DoorCloseInward": (417, 52, 2),
+    "Pen": (417, 52, 2),
+    "Scissors": (417, 52, 2),
 }
 
 NO_RANDOM_RESET = {"ShadowHand", "Switch"}

@@ -17,7 +17,9 @@ from sim.vec import VecEnv
 # The object-to-goal tasks; the table tasks' fingertip-gated rules are in test_table_tasks.py,
 # GraspAndPlace's and LiftUnderarm's (palm-gated, a pot at its goal leaves the palms behind: a reset)
 # in test_grasp_lift_tasks.py, and the articulated tasks' (sim.tasks.articulated, TableTask
-# subclasses with no free object and no goal: their hinges move) in test_articulated_tasks.py.
+# subclasses with no free object and no goal: their hinges move) in test_articulated_tasks.py, and
+# Pen's and Scissors' (their loose objects have no goal either: a slide or hinge opens) in
+# test_pen_scissors_tasks.py.
 CATCH_TASKS = [t for t in TASKS if t != "ShadowHand" and not issubclass(TASKS[t], (TableTask, LiftUnderarm))]
 
 
