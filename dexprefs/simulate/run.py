@@ -217,8 +217,8 @@ class Simulation:
             (folder / "learning_curves.png").write_bytes(curves.content)
 
         batches = []
-        if detail["batch_id"] is not None:  # an arm has no train batch
-            train = self._export(int(detail["batch_id"]))
+        for batch_id in _train_batch_ids(detail):  # none for an arm
+            train = self._export(batch_id)
             batches.append(train)
             self._remember_trained(train)
         eval_batch = self._export(int(evaluation["batch_id"])) if evaluation else None
@@ -320,7 +320,8 @@ class Simulation:
                 if record is not None and earlier is not None:  # (earlier: for the type checker)
                     # Finished before the kill: its train pairs still count as seen by the RM.
                     detail = self.api.json("GET", f"/api/v1/iterations/{earlier}")
-                    self._remember_trained(self._export(int(detail["batch_id"])))
+                    for batch_id in _train_batch_ids(detail):
+                        self._remember_trained(self._export(batch_id))
                     parent_id = earlier
                     self.say(f"iteration {k} of {self.config.iterations}: id {earlier}, finished earlier")
                 else:
@@ -376,3 +377,9 @@ def _busy_by_kind(jobs: list[dict[str, Any]]) -> dict[str, float]:
             seconds = datetime.fromisoformat(job["finished_at"]) - datetime.fromisoformat(job["started_at"])
             busy[job["kind"]] += seconds.total_seconds()
     return {k: round(v, 1) for k, v in busy.items()}
+
+
+def _train_batch_ids(detail: dict[str, Any]) -> list[int]:
+    """The train batches of an iteration's detail, oldest first: a warm-up batch and the batch its
+    RM chose are both trained on."""
+    return [int(i) for i in detail["train_batch_ids"]]

@@ -85,15 +85,6 @@ def trajectories_of_checkpoints(session: Session, checkpoint_ids: list[int]) -> 
     )
 
 
-def train_batch_of(session: Session, iteration_id: int) -> Batch | None:
-    return session.scalars(
-        select(Batch)
-        .where(Batch.iteration_id == iteration_id, Batch.purpose == BatchPurpose.train)
-        .order_by(Batch.id)
-        .limit(1)
-    ).first()
-
-
 def label_counts(session: Session, batch_id: int) -> tuple[int, int]:
     """``(labels in, labels wanted)`` over the batch's pairs; repeat pairs (self-consistency
     checks) are not part of what the batch wants."""

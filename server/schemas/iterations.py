@@ -233,6 +233,10 @@ class IterationPublic(BaseModel):
 class IterationDetail(IterationPublic):
     jobs: list[JobPublic]
     batch_id: int | None
+    """The iteration's first train batch (null before it exists, and for an arm)."""
+    train_batch_ids: list[int] = Field(default_factory=list)
+    """Every train batch of the iteration, oldest first: one, or with a scored ``pair_selection``
+    and no parent RM the uniform warm-up batch and then the batch its RM chose."""
     reward_model_id: int | None
 
 

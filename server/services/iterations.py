@@ -285,7 +285,7 @@ def to_public(session: Session, iteration: Iteration, jobs: list[Job] | None = N
 def detail(session: Session, iteration_id: int) -> IterationDetail:
     iteration = get_iteration(session, iteration_id)
     jobs = repo.jobs_of(session, iteration.id)
-    batch = repo.train_batch_of(session, iteration.id)
+    train_batches = repo.batches_of(session, iteration.id, BatchPurpose.train)
     reward_model = repo.reward_model_of(session, iteration.id)
     return IterationDetail(
         **to_public(session, iteration, jobs).model_dump(),
@@ -306,7 +306,8 @@ def detail(session: Session, iteration_id: int) -> IterationDetail:
             )
             for job in jobs
         ],
-        batch_id=batch.id if batch is not None else None,
+        batch_id=train_batches[0].id if train_batches else None,
+        train_batch_ids=[batch.id for batch in train_batches],
         reward_model_id=reward_model.id if reward_model is not None else None,
     )
 

@@ -133,7 +133,7 @@ class _FakeApi:
         self.calls.append((method, path))
         if method == "POST":
             raise AssertionError("a resumed run must not start a new iteration")
-        return {"batch_id": self.batch_id}
+        return {"batch_id": self.batch_id, "train_batch_ids": [self.batch_id]}
 
 
 def test_a_rerun_waits_on_the_iterations_a_killed_run_started(tmp_path, monkeypatch) -> None:
@@ -189,7 +189,10 @@ class _ArmApi:
     def json(self, method: str, path: str, **_: object) -> dict[str, object]:
         self.calls.append((method, path))
         iteration_id = int(path.rsplit("/", 1)[1])
-        return {"batch_id": 500 + iteration_id, "reward_model_id": 900 + iteration_id}
+        return {
+            "batch_id": 500 + iteration_id, "train_batch_ids": [500 + iteration_id],
+            "reward_model_id": 900 + iteration_id,
+        }  # fmt: skip
 
 
 def test_each_arm_follows_the_main_chain_from_iteration_2_with_its_rm_and_resumes(

@@ -8,7 +8,7 @@ from sqlalchemy import select
 
 from server.artifacts import ArtifactStore
 from server.db.models import Batch, Iteration, Job, JobStatus, Pair, Trajectory
-from server.services.iterations import train_label_progress
+from server.services.iterations import detail, train_label_progress
 from tests.worker.fake_worker import label_all
 from tests.worker.test_pair_selection import CONFIG, Outbox, _labeling_child, _rm_trajectory
 from worker.orchestrator import advance_iteration
@@ -102,6 +102,10 @@ def test_a_first_iteration_labels_a_uniform_warm_up_then_the_pairs_its_rm_disagr
     assert sorted((p.selection_score for p in chosen_pairs), reverse=True) == pytest.approx(
         sorted(scores, reverse=True)[:9], abs=1e-6
     )
+
+    with db.session() as session:
+        shown = detail(session, first)
+    assert (shown.batch_id, shown.train_batch_ids) == (warmup.id, [warmup.id, chosen.id])
 
     _succeed(db, job_id)
     assert advance_iteration(db, first, send) == "labeling" and send == []  # the chosen pairs' labels
