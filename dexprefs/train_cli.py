@@ -10,11 +10,14 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+if TYPE_CHECKING:
+    from worker.training.ppo.config import PPOConfig
 
 console = Console(stderr=True)
 
@@ -39,6 +42,31 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
         except json.JSONDecodeError:
             out[key] = raw
     return out
+
+
+def _start_checkpoint(init_from: Path, config: PPOConfig) -> Path:
+    """The checkpoint folder `--init-from` names (itself, or a run folder's latest checkpoint), once
+    it is known that a policy of `config` can start from it."""
+    from server.artifacts import missing_checkpoint_files
+    from worker.training.ppo.checkpoints import CONFIG_FILE, latest_checkpoint
+    from worker.training.ppo.config import PPOConfig
+    from worker.training.ppo.trainer import start_mismatch
+
+    folder = init_from.resolve()
+    if not folder.is_dir():
+        raise _fail(f"--init-from: {init_from} is not a folder")
+    if missing_checkpoint_files(folder):
+        latest = latest_checkpoint(folder)
+        if latest is None:
+            missing = ", ".join(missing_checkpoint_files(folder))
+            raise _fail(
+                f"--init-from: {init_from} is neither a checkpoint (it lacks {missing}) nor a run folder"
+            )
+        folder = latest
+    mismatch = start_mismatch(PPOConfig.load_json(folder / CONFIG_FILE), config)
+    if mismatch is not None:
+        raise _fail(f"--init-from: {init_from}: {mismatch}")
+    return folder
 
 
 def train(
@@ -66,11 +94,21 @@ def train(
     ] = 100_000,
     eval_episodes: Annotated[int, typer.Option(min=0, help="episodes per checkpoint evaluation")] = 64,
     threads: Annotated[int, typer.Option(min=1, help="torch threads (the sim keeps its own pool)")] = 1,
+    init_from: Annotated[
+        Path | None,
+        typer.Option(
+            "--init-from",
+            help="start from this policy's weights and normaliser: a checkpoint folder, or a run folder "
+            "(its latest checkpoint); the task and networks must match",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Train one policy on TASK for ENV_STEPS env steps; rerun the same command to resume after a kill.
 
     `--out DIR` alone continues a run as it was started; `--env-steps` then extends its budget and
-    `--set` adds overrides (e.g. anneal_lr=true) on top of the run's own.
+    `--set` adds overrides (e.g. anneal_lr=true) on top of the run's own. `--init-from` fine-tunes
+    a trained policy on the task reward alone (an iteration's task-only fine-tune, outside one).
 
     Writes OUT/curve.csv (one row per iteration: training return and success over the last 100
     episodes, deterministic eval at each checkpoint) and OUT/curve.png (with Bi-DexHands' PPO
@@ -91,6 +129,7 @@ def train(
         env_steps = env_steps or saved_args["env_steps"]
         set_ = [*saved_args["set"], *(set_ or [])]  # a new --set adds to the run's, and wins per key
         eval_every, eval_episodes = saved_args["eval_every"], saved_args["eval_episodes"]
+        init_from = Path(saved_args["init_from"]) if saved_args.get("init_from") else None
     if task is None:
         raise _fail("--task is required (or --out of an existing run to resume it)")
     if env_steps is None:
@@ -117,12 +156,14 @@ def train(
         )
     except (TypeError, ValueError) as exc:
         raise _fail(str(exc).splitlines()[0]) from None
+    start_checkpoint = _start_checkpoint(init_from, config) if init_from is not None else None
 
     out = out or Path("runs") / f"{task}-{preset}-s{seed}"
     out.mkdir(parents=True, exist_ok=True)
     args = {
         "task": task, "preset": preset, "seed": seed, "env_steps": env_steps, "set": set_ or [],
         "eval_every": eval_every, "eval_episodes": eval_episodes,
+        "init_from": str(start_checkpoint) if start_checkpoint is not None else None,
     }  # fmt: skip
     (out / RUN_FILE).write_text(json.dumps(args, indent=2))
 
@@ -191,7 +232,12 @@ def train(
 
         try:
             result = train_policy(
-                config, out, on_metrics=on_metrics, on_progress=on_progress, on_checkpoint=on_checkpoint
+                config,
+                out,
+                init_from=start_checkpoint,
+                on_metrics=on_metrics,
+                on_progress=on_progress,
+                on_checkpoint=on_checkpoint,
             )
         except ValueError as exc:  # a resume whose saved config disagrees on the networks or envs
             raise _fail(str(exc).splitlines()[0]) from None

@@ -6,6 +6,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -103,3 +104,69 @@ def test_bad_arguments_exit_2_with_one_line_naming_them(cli, tmp_path, args, nee
     assert needle in result.output
     assert len(result.output.strip().splitlines()) == 1
     assert not (tmp_path / "never" / "checkpoints").exists()
+
+
+def _weights(checkpoint: Path) -> dict[str, np.ndarray]:
+    from safetensors.numpy import load_file
+
+    return load_file(str(checkpoint / "model.safetensors"))
+
+
+def test_init_from_starts_a_new_run_from_a_trained_policy_and_keeps_it_on_resume(cli, tmp_path):
+    base = ["--task", "HandOver", "--eval-every", "128", "--eval-episodes", "0", *TINY]
+    parent = tmp_path / "parent"
+    assert cli(*base, "--seed", "1", "--env-steps", "256", "--out", str(parent)).exit_code == 0
+    parent_last = parent / "checkpoints" / "iter_000002"
+    # lr ~0: the child's weights after one update are the parent's (Adam moves each by <= ~lr).
+    frozen = ["--set", "adaptive_lr=false", "--set", "learning_rate=1e-12"]
+    child = tmp_path / "child"
+    run = cli(
+        *base, *frozen, "--seed", "2", "--env-steps", "128", "--out", str(child), "--init-from", str(parent)
+    )
+    assert run.exit_code == 0, run.output
+    assert json.loads((child / "run.json").read_text())["init_from"] == str(parent_last.resolve())
+    started, parents = _weights(child / "checkpoints" / "iter_000001"), _weights(parent_last)
+    assert started.keys() == parents.keys()
+    for name, value in parents.items():
+        if not name.startswith("obs_norm."):
+            np.testing.assert_allclose(started[name], value, atol=1e-6, err_msg=name)
+    # The running observation statistics go on from the parent's: 128 more observations.
+    assert float(started["obs_norm.count"]) == pytest.approx(float(parents["obs_norm.count"]) + 128)
+    fresh = tmp_path / "fresh"
+    assert cli(*base, *frozen, "--seed", "2", "--env-steps", "128", "--out", str(fresh)).exit_code == 0
+    assert not np.allclose(
+        _weights(fresh / "checkpoints" / "iter_000001")["actor.0.weight"], parents["actor.0.weight"]
+    )
+
+    # Other networks than the parent's: refused in one line naming the field.
+    wider = cli(*base, "--set", "actor_hidden=[64]", "--env-steps", "128", "--out", str(tmp_path / "wider"),
+                "--init-from", str(parent))  # fmt: skip
+    assert wider.exit_code == 2 and "actor_hidden" in wider.output, wider.output
+    assert len(wider.output.strip().splitlines()) == 1
+
+    # --out alone resumes the child from its own checkpoint, not from the parent again.
+    again = cli("--out", str(child), "--env-steps", "256")
+    assert again.exit_code == 0, again.output
+    assert "resuming" in again.output
+    np.testing.assert_allclose(
+        _weights(child / "checkpoints" / "iter_000002")["actor.0.weight"],
+        parents["actor.0.weight"],
+        atol=1e-6,
+    )
+
+
+@pytest.mark.parametrize(
+    ("make_start", "needle"),
+    [
+        (lambda tmp: tmp / "missing", "is not a folder"),
+        (lambda tmp: tmp, "is neither a checkpoint"),
+    ],
+)
+def test_init_from_refuses_what_is_not_a_policy_in_one_line(cli, tmp_path, make_start, needle):
+    start = make_start(tmp_path)
+    out = tmp_path / "never"
+    result = cli("--task", "HandOver", "--env-steps", "10", "--out", str(out), "--init-from", str(start))
+    assert result.exit_code == 2, result.output
+    assert needle in result.output and "--init-from" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (out / "checkpoints").exists()

@@ -65,6 +65,15 @@ _NETWORK_FIELDS = ("task", "actor_hidden", "critic_hidden", "normalize_obs", "ob
 _ARCH_FIELDS = (*_NETWORK_FIELDS, "num_envs")
 
 
+def start_mismatch(start: PPOConfig, cfg: PPOConfig) -> str | None:
+    """Why a policy of config `cfg` cannot start from the weights of one trained with `start`
+    (the first of :data:`_NETWORK_FIELDS` they differ on), or None when it can."""
+    for name in _NETWORK_FIELDS:
+        if getattr(start, name) != getattr(cfg, name):
+            return f"its {name} is {getattr(start, name)!r}, this policy's is {getattr(cfg, name)!r}"
+    return None
+
+
 @dataclass
 class TrainResult:
     agent: Agent
@@ -143,12 +152,9 @@ def train_policy(
         agent.load_state_dict(saved.agent.state_dict())
     elif init_from is not None:
         start = load_checkpoint(init_from, with_optimizer=cfg.init_optimizer)
-        for name in _NETWORK_FIELDS:
-            if getattr(start.config, name) != getattr(cfg, name):
-                raise ValueError(
-                    f"cannot start from {init_from}: its {name} is {getattr(start.config, name)!r}, "
-                    f"this policy's is {getattr(cfg, name)!r}"
-                )
+        mismatch = start_mismatch(start.config, cfg)
+        if mismatch is not None:
+            raise ValueError(f"cannot start from {init_from}: {mismatch}")
         agent.load_state_dict(start.agent.state_dict())
     agent.to(dev)
     optimizer = torch.optim.Adam(agent.parameters(), lr=lr, fused=True)  # fused: ~3x faster step on CPU
