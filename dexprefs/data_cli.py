@@ -13,17 +13,51 @@ from dexprefs.cli_support import console, fail, first_line, load_settings
 from dexprefs.services_cli import migrate
 
 
-def demo() -> None:
-    """Create demo data: scripted hand motions on three tasks, rendered, in a train batch of pairs."""
+def demo(
+    tasks: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--tasks",
+            help="tasks to make clips of (repeatable or comma-separated; 'all' for every registered "
+            "task) [default: HandOver, CatchUnderarm, ShadowHand]",
+            show_default=False,
+        ),
+    ] = None,
+) -> None:
+    """Create demo data: scripted hand motions on a few tasks, rendered, in a train batch of pairs.
+
+    Each task gets `DEXPREFS_DEMO_SEEDS_PER_TASK` clips through its own camera, so `--tasks all` shows
+    every task's scene in the labeling page.
+    """
     from dexprefs import demo as demo_module
 
+    chosen = demo_module.DEMO_TASKS if not tasks else demo_tasks(tasks)
     settings = load_settings()
     migrate()
     try:
-        batch_id = demo_module.run(settings, console)
+        batch_id = demo_module.run(settings, console, chosen)
     except Exception as exc:  # noqa: BLE001
         raise fail(f"demo failed: {first_line(exc)}") from None
     console.print(f"demo batch {batch_id} is ready to label at /label")
+
+
+def demo_tasks(names: list[str]) -> tuple[str, ...]:
+    """The registered tasks that ``--tasks`` names, in order and once each; an unknown one exits 2."""
+    import sim
+
+    known = sim.list_tasks()
+    wanted = [name.strip() for item in names for name in item.split(",") if name.strip()]
+    if "all" in wanted:
+        return tuple(known)
+    unknown = [name for name in wanted if name not in known]
+    if unknown or not wanted:
+        raise fail(
+            f"--tasks: unknown task {unknown[0]!r}; known: {', '.join(known)}"
+            if unknown
+            else "--tasks: no task named",
+            2,
+        )
+    return tuple(dict.fromkeys(wanted))
 
 
 def gold(
