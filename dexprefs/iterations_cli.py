@@ -9,29 +9,24 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+from dexprefs.cli_support import console, fail
 
 app = typer.Typer(
     help="Iterations of the loop: train, collect, render, label, train the RM.", no_args_is_help=True
 )
-console = Console(stderr=True)
-
-
-def _fail(message: str) -> typer.Exit:
-    console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
-    return typer.Exit(1)
 
 
 def _load(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise _fail(f"cannot read {path}: {exc.strerror}") from None
+        raise fail(f"cannot read {path}: {exc.strerror}") from None
     try:
         return tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise _fail(f"{path} is not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {exc}") from None
+        raise fail(f"{path} is not valid {'TOML' if path.suffix == '.toml' else 'JSON'}: {exc}") from None
 
 
 def _database():
@@ -55,13 +50,13 @@ def start(config: Annotated[Path, typer.Option("--config", help="iteration confi
         body = IterationCreate.model_validate(_load(config))
     except ValidationError as exc:
         problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'config'}: {e['msg']}" for e in exc.errors())
-        raise _fail(f"{config}: {problems}") from None
+        raise fail(f"{config}: {problems}") from None
     settings, database = _database()
     try:
         with database.session() as session:
             iteration = create_iteration(session, settings, body)
     except ServiceError as exc:
-        raise _fail(exc.message) from None
+        raise fail(exc.message) from None
     finally:
         database.dispose()
     typer.echo(iteration.id)
@@ -76,7 +71,7 @@ def _read(iteration_id: int):
         with database.session() as session:
             return detail(session, iteration_id)
     except NotFound as exc:
-        raise _fail(exc.message) from None
+        raise fail(exc.message) from None
     finally:
         database.dispose()
 
@@ -115,7 +110,7 @@ def status(
                 f"  job {job.id} {job.kind} {job.target_id}: {job.status}: {job.error.splitlines()[0]}"
             )
     if shown.error:
-        raise _fail(shown.error)
+        raise fail(shown.error)
 
 
 @app.command()
@@ -129,7 +124,7 @@ def cancel(iteration_id: int) -> None:
         with database.session() as session:
             cancel_iteration(session, iteration_id)
     except ServiceError as exc:
-        raise _fail(exc.message) from None
+        raise fail(exc.message) from None
     finally:
         database.dispose()
     console.print(f"iteration {iteration_id} cancelled")

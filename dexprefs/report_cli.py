@@ -9,15 +9,11 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from dexprefs.cli_support import fail
+
 app = typer.Typer(
     help="Iteration reports: preferences, success rates, c_HF vs RM score.", subcommand_metavar=""
 )
-console = Console(stderr=True)
-
-
-def _fail(message: str) -> typer.Exit:
-    console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
-    return typer.Exit(1)
 
 
 def read_report(iteration_id: int) -> Any:
@@ -32,7 +28,7 @@ def read_report(iteration_id: int) -> Any:
         with database.session() as session:
             return iteration_report(session, iteration_id)
     except ServiceError as exc:
-        raise _fail(exc.message) from None
+        raise fail(exc.message) from None
     finally:
         database.dispose()
 

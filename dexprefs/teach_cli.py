@@ -7,22 +7,14 @@ import time
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import Progress, TextColumn, TimeElapsedColumn
 
+from dexprefs.cli_support import console, fail
 from dexprefs.teachers.client import DEFAULT_SERVER, ApiError, TeacherClient, create_teacher_account, login
 from dexprefs.teachers.runner import TeacherError, TeachStats, check_account_profile, run_teacher
 from dexprefs.teachers.spec import SpecError, TeacherSpec, parse_teacher_specs
 
-console = Console(stderr=True)
-
 SPEC_HELP = "a teacher spec (repeatable), e.g. name=t1,criterion=jerk,noise=stochastic,beta=5"
-
-
-def _fail(message: str, code: int = 1) -> typer.Exit:
-    first_line = message.strip().splitlines()[0] if message.strip() else "failed"
-    console.print(f"[red]error:[/red] {first_line}", highlight=False, soft_wrap=True)
-    return typer.Exit(code)
 
 
 def teach(
@@ -73,11 +65,11 @@ def teach(
     try:
         specs = parse_teacher_specs(teacher)
     except SpecError as exc:
-        raise _fail(str(exc), 2) from None
+        raise fail(str(exc), 2) from None
     if teacher_password is None:
         teacher_password = typer.prompt("teacher accounts' password", hide_input=True)
     if len(teacher_password) < 8:
-        raise _fail("the teacher password needs at least 8 characters", 2)
+        raise fail("the teacher password needs at least 8 characters", 2)
 
     _ensure_accounts(server, specs, teacher_password, admin, admin_password)
 
@@ -119,7 +111,7 @@ def teach(
     broken = [name for name in stats if name in failures or stats[name].stopped == "errors"]
     if broken:
         first = broken[0]
-        raise _fail(f"{first}: {failures.get(first) or stats[first].last_error}")
+        raise fail(f"{first}: {failures.get(first) or stats[first].last_error}")
 
 
 def _counts(s: TeachStats) -> str:
@@ -167,14 +159,14 @@ def _ensure_accounts(
                     admin_password = typer.prompt(f"password of admin {admin!r}", hide_input=True)
                 admin_token = login(server, admin, admin_password)
             if not create_teacher_account(server, admin_token, spec.name, password, spec.teacher):
-                raise _fail(
+                raise fail(
                     f"account {spec.name!r} exists but the teacher password does not log in "
                     "(another password, or the account is inactive)"
                 )
             console.print(f"created teacher account {spec.name!r} ({'+'.join(spec.teacher.noise_models)})")
         except ApiError as exc:
             if exc.status == 0:
-                raise _fail(f"cannot reach {server}: {exc.message}") from None
-            raise _fail(str(exc)) from None
+                raise fail(f"cannot reach {server}: {exc.message}") from None
+            raise fail(str(exc)) from None
         except TeacherError as exc:
-            raise _fail(str(exc)) from None
+            raise fail(str(exc)) from None

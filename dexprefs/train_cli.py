@@ -13,21 +13,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from dexprefs.cli_support import console, fail
 
 if TYPE_CHECKING:
     from worker.training.ppo.config import PPOConfig
 
-console = Console(stderr=True)
 
 RUN_FILE = "run.json"
 """The command's arguments, so `dexprefs train --out DIR` alone continues a run as it was started."""
-
-
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    console.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True)
-    return typer.Exit(code)
 
 
 def parse_overrides(pairs: list[str]) -> dict[str, Any]:
@@ -54,18 +49,18 @@ def _start_checkpoint(init_from: Path, config: PPOConfig) -> Path:
 
     folder = init_from.resolve()
     if not folder.is_dir():
-        raise _fail(f"--init-from: {init_from} is not a folder")
+        raise fail(f"--init-from: {init_from} is not a folder", 2)
     if missing_checkpoint_files(folder):
         latest = latest_checkpoint(folder)
         if latest is None:
             missing = ", ".join(missing_checkpoint_files(folder))
-            raise _fail(
-                f"--init-from: {init_from} is neither a checkpoint (it lacks {missing}) nor a run folder"
+            raise fail(
+                f"--init-from: {init_from} is neither a checkpoint (it lacks {missing}) nor a run folder", 2
             )
         folder = latest
     mismatch = start_mismatch(PPOConfig.load_json(folder / CONFIG_FILE), config)
     if mismatch is not None:
-        raise _fail(f"--init-from: {init_from}: {mismatch}")
+        raise fail(f"--init-from: {init_from}: {mismatch}", 2)
     return folder
 
 
@@ -131,13 +126,13 @@ def train(
         eval_every, eval_episodes = saved_args["eval_every"], saved_args["eval_episodes"]
         init_from = Path(saved_args["init_from"]) if saved_args.get("init_from") else None
     if task is None:
-        raise _fail("--task is required (or --out of an existing run to resume it)")
+        raise fail("--task is required (or --out of an existing run to resume it)", 2)
     if env_steps is None:
-        raise _fail("--env-steps is required")
+        raise fail("--env-steps is required", 2)
     if task not in sim.list_tasks():
-        raise _fail(f"--task: unknown task {task!r}; known: {', '.join(sim.list_tasks())}")
+        raise fail(f"--task: unknown task {task!r}; known: {', '.join(sim.list_tasks())}", 2)
     if preset not in PRESETS:
-        raise _fail(f"--preset: one of {', '.join(sorted(PRESETS))}, got {preset!r}")
+        raise fail(f"--preset: one of {', '.join(sorted(PRESETS))}, got {preset!r}", 2)
     try:
         overrides = parse_overrides(set_ or [])
         for key in ("task", "seed", "total_iterations", "checkpoint_every", "eval_episodes"):
@@ -155,7 +150,7 @@ def train(
             **overrides,
         )
     except (TypeError, ValueError) as exc:
-        raise _fail(str(exc).splitlines()[0]) from None
+        raise fail(str(exc).splitlines()[0], 2) from None
     start_checkpoint = _start_checkpoint(init_from, config) if init_from is not None else None
 
     out = out or Path("runs") / f"{task}-{preset}-s{seed}"
@@ -240,7 +235,7 @@ def train(
                 on_checkpoint=on_checkpoint,
             )
         except ValueError as exc:  # a resume whose saved config disagrees on the networks or envs
-            raise _fail(str(exc).splitlines()[0]) from None
+            raise fail(str(exc).splitlines()[0], 2) from None
     rows = curve.rows()
     plot_curves({f"{task} {preset} seed {seed}": rows}, task, out / "curve.png")
     evals = [r for r in rows if r["eval_success_rate"]]
