@@ -9,6 +9,7 @@ from __future__ import annotations
 import typer
 
 from dexprefs.data_cli import demo, export, gold, render
+from dexprefs.doctor_cli import doctor
 from dexprefs.evaluate_cli import evaluate
 from dexprefs.iterations_cli import app as iteration_app
 from dexprefs.report_cli import app as report_app
@@ -36,6 +37,7 @@ app.command("gold")(gold)
 app.command("render")(render)
 app.command("export")(export)
 app.command("simulate")(simulate)
+app.command("doctor")(doctor)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ so that a broken pool or database shows as a failure of this call alone.
 
 from __future__ import annotations
 
-from sqlalchemy import Connection, text
+from sqlalchemy import Connection, inspect, text
 
 
 def schema_revision(connection: Connection) -> str | None:
@@ -14,3 +14,8 @@ def schema_revision(connection: Connection) -> str | None:
     that shows the database answers; raises whatever the driver raises when it does not."""
     connection.execute(text("SELECT 1"))
     return connection.execute(text("SELECT version_num FROM alembic_version")).scalar()
+
+
+def has_schema_table(connection: Connection) -> bool:
+    """Whether the database has Alembic's ``alembic_version`` table, i.e. was ever migrated."""
+    return inspect(connection).has_table("alembic_version")
