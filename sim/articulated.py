@@ -1,7 +1,8 @@
 """Articulated task objects built from MJCF primitives: Switch's hinged-button switch and the door
 tasks' double door (welded to the world), and the loose ones, Pen's pen with its sliding cap and
 Scissors' scissors with a hinged blade (`add_pen`, `add_scissors`: a free root body and one jointed
-child, both lying on the table).
+child, both lying on the table), and BottleCap's bottle with a screw cap (`add_bottle`: a free root
+body and a cap on a slide and a hinge tied by a thread equality, held in a hand).
 
 Bi-DexHands loads them from SAPIEN PartNet-Mobility URDFs (``mjcf/switch/102872``,
 ``mjcf/door``, ``mjcf/pen``, ``mjcf/scissors/10495``); here every part is boxes (capsules for the
@@ -31,6 +32,12 @@ hinged on vertical axes at y = ±0.4 of the frame, each turning 0..π/2, with a 
 on two standoffs at its handle point, 0.39 m from the hinge and 0.04 m out from the leaf. The
 Inward door is the same door turned π about y (`INWARD`), its handles moved to the face that then
 looks at the hands.
+
+The bottle (`add_bottle`): a 0.06 m wide, 0.16 m long body cylinder centred on the bottle frame, a
+neck, and a 0.044 m wide, 0.04 m tall cap centred 0.15 m up the axis. The cap body carries a slide
+(0..0.064 m up the axis) and a continuous hinge (about it), and a joint equality ``slide = 0.02·hinge``
+is the thread: the cap rises only as it is turned counter-clockwise seen from above. The cap's frame
+is the bottle's when closed, so its origin (``{name}:cap_up``) minus the bottle's root is the lift.
 """
 
 from __future__ import annotations
@@ -385,3 +392,94 @@ def scissors_point1(q: np.ndarray) -> np.ndarray:
     cx, cy = SCISSORS_RING_CENTRE
     c, s = np.cos(theta), np.sin(theta)
     return np.stack([c * cx - s * cy, -s * cx - c * cy], axis=-1)
+
+
+# --------------------------------------------------------------------- the bottle with a screw cap
+# BottleCap's bottle is loose too (a free root body) and is held in hand 1's palm; its cap turns on a
+# hinge about the bottle's axis and rises on a slide along it, the two tied by a thread (an equality).
+
+BOTTLE_RADIUS = 0.03
+"""Radius of the bottle's body cylinder (m): a 0.06 m bottle, which the Shadow Hand's fingers wrap."""
+BOTTLE_HALF_HEIGHT = 0.08
+"""Half the height of the body cylinder (m), centred on the bottle frame."""
+BOTTLE_NECK = (0.015, 0.08, 0.13)
+"""The neck cylinder: radius, and its ends along the bottle's z (m)."""
+BOTTLE_CAP_POINT = 0.15
+"""The cap's task point on the bottle's axis: the bottle frame + 0.15 m along z (Bi-DexHands' offset),
+the closed cap's centre."""
+BOTTLE_CAP_RADIUS = 0.022
+BOTTLE_CAP_HALF_HEIGHT = 0.02
+"""The cap cylinder: radius 0.022 m, 0.04 m tall, its centre at `BOTTLE_CAP_POINT` closed."""
+BOTTLE_RANGE = 0.064
+"""The cap rises 0..0.064 m along the bottle's axis (the URDF's prismatic ``link_0_helper``)."""
+BOTTLE_THREAD = 0.02
+"""The thread: the cap rises 0.02 m per radian it is turned counter-clockwise seen from above (an
+equality ``slide = 0.02·hinge``), so it reaches the slide's end (0.064 m) after 3.2 rad."""
+BOTTLE_THREAD_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+"""The thread equality's impedance (MuJoCo's default 0.9, 0.95, ...): with the default, a 0.2 N pull
+on the 18 g cap of an upright bottle slid it 0.04 m with the hinge turned 0.09 rad (the thread violated by 0.039 m); with
+this one by 0.001 m."""
+BOTTLE_HINGE_FRICTIONLOSS = 0.005
+"""Cap hinge dry friction (N·m): 0.23 N at the cap's rim; a lifted cap stays where it was turned (its
+weight along the tilted axis, 0.14 N, gives 0.003 N·m through the thread)."""
+BOTTLE_HINGE_DAMPING = 0.002
+"""Cap hinge damping (N·m·s/rad), small beside the dry friction: at 1.5 rad/s it resists with 0.003 N·m."""
+BOTTLE_HINGE_ARMATURE = 0.0001
+"""Cap hinge armature (kg·m²), 20 times the cap's own 4.4e-6 about its axis (MuJoCo's soft limits and
+equalities yield in proportion to a joint's inertia, see `SWITCH_ARMATURE`)."""
+BOTTLE_DENSITY = 300.0
+"""Density of the solid cylinders (kg/m³): bottle 0.15 kg, cap 0.018 kg, about an empty plastic bottle."""
+BOTTLE_RGBA = (0.3, 0.65, 0.5, 0.9)
+BOTTLE_CAP_RGBA = (0.85, 0.2, 0.2, 1.0)
+
+
+def _cylinder(
+    body: mujoco.MjsBody, name: str, radius: float, ends: tuple[float, float], rgba: tuple[float, ...],
+    density: float,
+) -> None:  # fmt: skip
+    body.add_geom(
+        name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[radius, 0.5 * (ends[1] - ends[0]), 0.0],
+        pos=[0.0, 0.0, 0.5 * (ends[0] + ends[1])], rgba=list(rgba), density=density, condim=4,
+        contype=1, conaffinity=1, friction=FRICTION,
+    )  # fmt: skip
+
+
+def add_bottle(
+    scene: mujoco.MjSpec, name: str, pos: tuple[float, float, float], quat: tuple[float, ...]
+) -> None:
+    """A free bottle ``name`` (free joint ``{name}:joint``) at ``pos`` / ``quat`` (wxyz), its axis along
+    its local z: a body cylinder centred on the frame, a neck, and the cap ``{name}:cap`` on the slide
+    ``{name}:slide`` (0..`BOTTLE_RANGE` up the axis) and the continuous hinge ``{name}:hinge`` (about
+    the axis), coupled by the thread equality ``{name}:thread`` (`BOTTLE_THREAD`).
+
+    The cap body's frame coincides with the bottle's when the cap is closed, so the cap's frame origin
+    (Bi-DexHands' "cap up" point, the cap link's position) is the bottle's root + slide along the axis.
+    Sites and sensors: ``{name}:cap_point`` (the bottle frame + `BOTTLE_CAP_POINT` along z, fixed to
+    the bottle) and ``{name}:cap_up`` (the cap frame's origin)."""
+    body = scene.worldbody.add_body(name=name, pos=list(pos), quat=list(quat))
+    body.add_freejoint(name=f"{name}:joint")
+    h = BOTTLE_HALF_HEIGHT
+    _cylinder(body, f"{name}:body", BOTTLE_RADIUS, (-h, h), BOTTLE_RGBA, BOTTLE_DENSITY)
+    r, lo, hi = BOTTLE_NECK
+    _cylinder(body, f"{name}:neck", r, (lo, hi), BOTTLE_RGBA, BOTTLE_DENSITY)
+    body.add_site(name=f"{name}:cap_point", pos=[0.0, 0.0, BOTTLE_CAP_POINT], size=[0.005, 0.0, 0.0], group=3)
+    cap = body.add_body(name=f"{name}:cap")
+    cap.add_joint(
+        name=f"{name}:slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0.0, 0.0, 1.0], range=[0.0, BOTTLE_RANGE],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE, solimp_limit=list(LIMIT_SOLIMP),
+    )  # fmt: skip
+    cap.add_joint(
+        name=f"{name}:hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0.0, 0.0, 1.0],
+        limited=mujoco.mjtLimited.mjLIMITED_FALSE, damping=BOTTLE_HINGE_DAMPING,
+        frictionloss=BOTTLE_HINGE_FRICTIONLOSS, armature=BOTTLE_HINGE_ARMATURE,
+    )  # fmt: skip
+    c, ch = BOTTLE_CAP_POINT, BOTTLE_CAP_HALF_HEIGHT
+    _cylinder(cap, f"{name}:cap", BOTTLE_CAP_RADIUS, (c - ch, c + ch), BOTTLE_CAP_RGBA, BOTTLE_DENSITY)
+    cap.add_site(name=f"{name}:cap_up", pos=[0.0, 0.0, 0.0], size=[0.005, 0.0, 0.0], group=3)
+    scene.add_equality(
+        name=f"{name}:thread", type=mujoco.mjtEq.mjEQ_JOINT, name1=f"{name}:slide", name2=f"{name}:hinge",
+        data=[0.0, BOTTLE_THREAD] + [0.0] * 10, objtype=mujoco.mjtObj.mjOBJ_JOINT,
+        solimp=list(BOTTLE_THREAD_SOLIMP),
+    )  # fmt: skip
+    add_point_sensor(scene, f"{name}:cap_point")
+    add_point_sensor(scene, f"{name}:cap_up")

@@ -19,7 +19,7 @@ from sim.tasks.catch import (
     TwoCatchAbreast,
     TwoCatchUnderarm,
 )
-from sim.tasks.free_articulated import Pen, Scissors
+from sim.tasks.free_articulated import BottleCap, Pen, Scissors
 from sim.tasks.grasp_and_place import GraspAndPlace, GraspAndPlaceEgg
 from sim.tasks.hand_over import HandOver
 from sim.tasks.lift_underarm import LiftUnderarm
@@ -50,6 +50,7 @@ TASKS: dict[str, type[Task]] = {
         DoorCloseInward,
         Pen,
         Scissors,
+        BottleCap,
     )
 }
 
@@ -70,6 +71,7 @@ SEEN_TASKS = (
     "DoorCloseInward",
     "Pen",
     "Scissors",
+    "BottleCap",
 )
 UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "GraspAndPlaceEgg")
 

@@ -322,3 +322,44 @@ def scissors_reward(fd_r: Array, fd_l: Array, q: Array) -> Array:
 def scissors_success(q: Array) -> NDArray[np.bool_]:
     """Scissors: ``q > −0.3``."""
     return q > SCISSORS_SUCCESS_Q
+
+
+BOTTLE_CAP_GATE_FD = 0.3
+"""BottleCap: the lift term counts once hand 0's ``fd_cap ≤ 0.3``."""
+
+BOTTLE_CAP_SUCCESS_LIFT = 0.03
+"""BottleCap: success when ``‖cap_up − bottle‖ > 0.03`` m."""
+
+BOTTLE_CAP_RESET_Z = 0.5
+"""BottleCap: the episode resets when the cap point's z ≤ 0.5 m."""
+
+BOTTLE_CAP_RESET_RIGHT = 0.5
+"""BottleCap: the episode resets when hand 0's palm point is 0.5 m or more from the cap point."""
+
+BOTTLE_CAP_RESET_LEFT = 0.2
+"""BottleCap: the episode resets when hand 1's palm point is 0.2 m or more from the bottle."""
+
+
+def bottle_cap_reward(fd_cap: Array, d_left: Array, lift: Array) -> Array:
+    """BottleCap: ``2 − fd_cap − ‖L_palm − bottle‖ + [fd_cap ≤ 0.3]·30·‖cap_up − bottle‖``.
+
+    ``fd_cap`` is hand 0's fingertip distance to the cap point, ``d_left`` = ``‖L_palm − bottle‖``
+    hand 1's palm point to the bottle's root, ``lift`` = ``‖cap_up − bottle‖`` (the cap frame's
+    origin to the bottle's root: 0 closed, the slide's travel when lifted; the gated term is 0.9
+    at success, 0.03 m).
+    """
+    return 2.0 - fd_cap - d_left + np.where(fd_cap <= BOTTLE_CAP_GATE_FD, 30.0 * lift, 0.0)
+
+
+def bottle_cap_success(lift: Array) -> NDArray[np.bool_]:
+    """BottleCap: ``‖cap_up − bottle‖ > 0.03``."""
+    return lift > BOTTLE_CAP_SUCCESS_LIFT
+
+
+def bottle_cap_reset(cap_z: Array, d_right: Array, d_left: Array) -> NDArray[np.bool_]:
+    """BottleCap's reset rule: ``cap_z ≤ 0.5 ∨ ‖R_palm − cap‖ ≥ 0.5 ∨ ‖L_palm − bottle‖ ≥ 0.2``."""
+    return (
+        (cap_z <= BOTTLE_CAP_RESET_Z)
+        | (d_right >= BOTTLE_CAP_RESET_RIGHT)
+        | (d_left >= BOTTLE_CAP_RESET_LEFT)
+    )

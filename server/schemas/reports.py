@@ -135,7 +135,7 @@ class PreferenceShares(BaseModel):
 PAPER_SEEN_TASKS = (
     "ShadowHand", "HandOver", "CatchUnderarm", "CatchOver2Underarm", "CatchAbreast",
     "TwoCatchUnderarm", "PushBlock", "BlockStack", "GraspAndPlace", "LiftUnderarm", "Switch",
-    "DoorOpenOutward", "DoorOpenInward", "DoorCloseInward", "Pen", "Scissors",
+    "DoorOpenOutward", "DoorOpenInward", "DoorCloseInward", "Pen", "Scissors", "BottleCap",
 )  # fmt: skip
 """The registered tasks among the paper's 17 seen ones, whose labels trained its RM
 (``sim.SEEN_TASKS``, listed here because the API process never imports sim; a test checks that

@@ -29,6 +29,7 @@ EXPECTED_DIMS = {
     "DoorCloseInward": (417, 52, 2),
     "Pen": (417, 52, 2),
     "Scissors": (417, 52, 2),
+    "BottleCap": (420, 52, 2),
 }
 
 NO_RANDOM_RESET = {"ShadowHand", "Switch"}
