@@ -15,7 +15,7 @@ from sim.registry import TASKS
 
 @pytest.mark.parametrize("task", list(TASKS))
 def test_check_env(task: str) -> None:
-    env = gym.make(sim.gym_id(task))
+    env = gym.make(sim.gym_id(task), render_mode="rgb_array", width=64, height=48)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -26,6 +26,9 @@ def test_check_env(task: str) -> None:
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert isinstance(reward, float) and not terminated and not truncated
         assert info["joint_pos"].shape == (sim.make(task).n_hands, 24)
+        frame = env.render()  # through the task's camera preset
+        assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8
+        assert frame.std() > 10, f"{task}: a blank frame"
     finally:
         env.close()
 
