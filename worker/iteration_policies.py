@@ -27,8 +27,14 @@ NAME_SUFFIX = {
 
 def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> dict[str, Any]:
     """The iteration's ``ppo`` under its ``finetune_ppo``; a budget given in ``finetune_ppo`` (in env
-    steps or iterations) replaces the originals' budget instead of sitting beside it."""
-    base = dict(ppo)
+    steps or iterations) replaces the originals' budget instead of sitting beside it.
+
+    The originals' ``variant`` (Alg. 1's diversity or entropy term) is not passed on: a fine-tune
+    optimises the fine-tuning reward alone (eq. 3) unless ``finetune_ppo`` names a variant. With
+    it passed on, each fine-tune after the first of a set pushed away from its siblings, and at
+    lr 1e-4 a fine-tune from a 0.84 HandOver checkpoint fell to 0.03 with it and to 0.79 without
+    (docs/experiments/2026-12-22-study-finetune-lr-1e-4-adam)."""
+    base = {key: value for key, value in ppo.items() if key != "variant"}
     if any(key in finetune_ppo for key in BUDGET_KEYS):
         for key in BUDGET_KEYS:
             base.pop(key, None)

@@ -25,6 +25,7 @@ def test_the_study_configs_are_valid_simulations_whose_fine_tuning_keeps_the_fin
     merged = finetune_ppo_config(body.ppo, body.finetune_ppo)
     assert "env_steps" in merged and merged["env_steps"] == body.finetune_ppo["env_steps"]
     finetune = config_for_task(body.tasks[0], **merged, seed=0)
+    assert finetune.variant == "none"  # the originals' diversity term is theirs alone
     # A schedule restarts at init_noise_std: the fine-tune must start where the originals ended.
     assert finetune.init_noise_std == finetune.final_noise_std == originals.final_noise_std
     assert finetune.total_iterations < originals.total_iterations and study.iterations == iterations

@@ -272,6 +272,19 @@ def test_a_fine_tune_budget_replaces_the_originals_budget_whatever_its_unit():
     assert ppo == {"preset": "cpu", "env_steps": 2_000_000, "num_envs": 64}  # not mutated
 
 
+def test_a_fine_tune_does_not_inherit_the_originals_diversity_variant_unless_it_names_one():
+    from worker.orchestrator import finetune_ppo_config
+
+    ppo = {"preset": "cpu", "variant": "diversity", "xi": 0.1}
+    assert finetune_ppo_config(ppo, {"learning_rate": 3e-5}) == {
+        "preset": "cpu",
+        "xi": 0.1,
+        "learning_rate": 3e-5,
+    }
+    assert finetune_ppo_config(ppo, {"variant": "entropy"})["variant"] == "entropy"
+    assert ppo["variant"] == "diversity"  # not mutated
+
+
 def test_select_checkpoint_prefers_the_last_kept_then_the_best_evaluated_then_the_last():
     from worker.orchestrator import select_checkpoint
 
