@@ -32,7 +32,7 @@ from sim.articulated import INWARD, OUTWARD, add_door, add_switch
 from sim.tasks.base import BOOL, F64, BatchState, ResetSample, StepResult, TaskConfig
 from sim.tasks.catch import free_hand
 from sim.tasks.observations import Segment, constant_segment
-from sim.tasks.table import TableTask
+from sim.tasks.table import TableTask, palm_down_hands
 
 SWITCH_TABLE_HEIGHT = 0.55
 SWITCH_POS = ((0.0, 0.2, 0.65), (0.0, -0.2, 0.65))
@@ -150,12 +150,8 @@ class Switch(ArticulatedTask):
 
     @classmethod
     def default_config(cls) -> TaskConfig:
-        euler = (np.pi, 0.0, 1.57)
         return TaskConfig(
-            hands=(
-                free_hand("R/", (0.55, 0.2, 0.8), euler, pos_range=cls.base_reach),
-                free_hand("L/", (0.55, -0.2, 0.8), euler, pos_range=cls.base_reach),
-            ),
+            hands=palm_down_hands(cls.base_reach),
             objects=(),
             episode_length=125,
             table=(0.5, 1.0, SWITCH_TABLE_HEIGHT),

@@ -39,7 +39,7 @@ from sim.tasks.articulated import ArticulatedTask
 from sim.tasks.base import BOOL, F64, BatchState, ResetSample, StepResult, TaskConfig
 from sim.tasks.catch import free_hand
 from sim.tasks.observations import Segment, free_joint_state_segments
-from sim.tasks.table import TABLE_HEIGHT
+from sim.tasks.table import TABLE_HEIGHT, palm_down_hands
 
 
 class FreeArticulatedTask(ArticulatedTask):
@@ -62,12 +62,8 @@ class FreeArticulatedTask(ArticulatedTask):
 
     @classmethod
     def default_config(cls) -> TaskConfig:
-        euler = (np.pi, 0.0, 1.57)
         return TaskConfig(
-            hands=(
-                free_hand("R/", (0.55, 0.2, 0.8), euler, pos_range=cls.base_reach),
-                free_hand("L/", (0.55, -0.2, 0.8), euler, pos_range=cls.base_reach),
-            ),
+            hands=palm_down_hands(cls.base_reach),
             objects=(),
             episode_length=cls.episode_steps,
             table=(0.5, 1.0, TABLE_HEIGHT),

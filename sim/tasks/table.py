@@ -27,6 +27,7 @@ from typing import ClassVar
 import numpy as np
 
 from sim import rewards
+from sim.hands import HandPlacement
 from sim.tasks.base import BOOL, F64, BatchState, ObjectSlot, StepResult, Task, TaskConfig
 from sim.tasks.catch import free_hand
 from sim.tasks.observations import (
@@ -41,6 +42,19 @@ from sim.tasks.observations import (
 TABLE_HEIGHT = 0.6
 CUBE_REST_Z = TABLE_HEIGHT + 0.025
 """Height of a 0.05 m cube's centre resting on the table."""
+
+
+PALM_DOWN_EULER = (np.pi, 0.0, 1.57)
+"""The table tasks' hand orientation: palms down, fingers along −x."""
+
+
+def palm_down_hands(base_reach: float) -> tuple[HandPlacement, HandPlacement]:
+    """The two free-base hands over the table at (0.55, ±0.2, 0.8), palms down (`PALM_DOWN_EULER`),
+    hand 0 (``R/``) on +y; each base reaches ``base_reach`` m per axis."""
+    return (
+        free_hand("R/", (0.55, 0.2, 0.8), PALM_DOWN_EULER, pos_range=base_reach),
+        free_hand("L/", (0.55, -0.2, 0.8), PALM_DOWN_EULER, pos_range=base_reach),
+    )
 
 
 class TableTask(Task):
@@ -134,12 +148,8 @@ class PushBlock(TableTask):
 
     @classmethod
     def default_config(cls) -> TaskConfig:
-        euler = (np.pi, 0.0, 1.57)
         return TaskConfig(
-            hands=(
-                free_hand("R/", (0.55, 0.2, 0.8), euler, pos_range=cls.base_reach),
-                free_hand("L/", (0.55, -0.2, 0.8), euler, pos_range=cls.base_reach),
-            ),
+            hands=palm_down_hands(cls.base_reach),
             objects=(
                 ObjectSlot("cube", (0.0, 0.2, CUBE_REST_Z), (-0.2, 0.2, CUBE_REST_Z), rotation="none"),
                 ObjectSlot("cube", (0.0, -0.2, CUBE_REST_Z), (-0.2, -0.2, CUBE_REST_Z), rotation="none"),
