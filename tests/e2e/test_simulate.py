@@ -12,12 +12,13 @@ property of posture: the mean actions set it (they are position targets), so a f
 PPO iterations can change it, and the RM learns it from deterministic rollouts of three policies.
 
 The originals train 10 iterations at lr 1e-5 from the pretrained checkpoint, so that they stay the
-policy that succeeds; the fine-tune runs 100 iterations at lr 3e-5. At 1e-4 a fresh Adam's first
-steps cost success: in one run the fine-tuned set fell from 0.67 to 0.45 (criterion -0.0374 to
--0.0343); at 3e-5 it went from 0.67 to 0.72 (criterion -0.0374 to -0.0355, every policy better).
-With 8 rollouts per policy and 500 RM steps (this config), one run went from 0.75 to 0.73 with the
-criterion from -0.0801 to -0.0776. Each train batch holds all 192 cross-policy pairs of the 24
-originals' rollouts (3 x 8 x 8).
+policy that succeeds; the fine-tune runs 100 iterations at lr 3e-5. Each policy's success is its
+last checkpoint's deterministic evaluation on 128 episodes, and a fine-tune is evaluated on the
+same episode seed as its original. With 32 episodes the standard error of the mean change over 3
+seeds is about 0.07 at success 0.4, too close to the bound of 0.1; with 128 it is about 0.035. Six
+fine-tunes of the cached policy (originals 0.375-0.45, mean 0.40) changed by +0.09, +0.09, +0.07,
++0.07, +0.04 and -0.07 (mean 0.45), the set's criterion from -0.0618 to -0.0541; at lr 1e-4 a fresh Adam's first steps cost success (one run: 0.67 to 0.45). Each train batch holds
+all 192 cross-policy pairs of the 24 originals' rollouts (3 x 8 x 8).
 """
 
 from __future__ import annotations
