@@ -108,8 +108,9 @@ def criterion_by_set(batch: ExportedBatch, scores: dict[int, float]) -> list[dic
 
 
 def criterion_by_policy(batch: ExportedBatch, scores: dict[int, float]) -> list[dict[str, Any]]:
-    """A teacher's score per policy (mean, standard error, trajectories) with its parent, so that
-    each fine-tuned policy can be read against the policy it started from."""
+    """A teacher's score per policy (mean, standard error, trajectories) with its parent and seed,
+    so that each fine-tuned policy can be read against the policy it started from, and the children
+    of one original in two chains (a fine-tune keeps its parent's seed) against each other."""
     groups: dict[int, list[float]] = defaultdict(list)
     for tid, row in batch.trajectories.items():
         groups[row["policy_id"]].append(scores[tid])
@@ -120,6 +121,7 @@ def criterion_by_policy(batch: ExportedBatch, scores: dict[int, float]) -> list[
             {
                 "policy_id": policy_id,
                 "parent_id": policy.get("parent_id"),
+                "seed": policy.get("seed"),
                 "task": policy.get("task"),
                 "kind": policy.get("kind", "?"),
                 "iteration_id": policy.get("iteration_id"),

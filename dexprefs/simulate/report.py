@@ -66,10 +66,43 @@ def _finetuned_set(record: dict[str, Any], teacher: str) -> dict[str, Any] | Non
     }
 
 
+def _fine_tuned_by_lineage(record: dict[str, Any], teacher: str) -> dict[tuple[str, int], dict[str, Any]]:
+    """The record's own fine-tuned policies' criterion rows by (task, seed): one original's lineage,
+    since a fine-tune keeps its parent's seed. Rows without a seed (older summaries) are left out."""
+    return {
+        (row["task"], int(row["seed"])): row
+        for row in record["teachers"][teacher]["criterion_by_policy"]
+        if row["iteration_id"] == record["iteration_id"]
+        and row["kind"] != "original"
+        and row.get("seed") is not None
+    }
+
+
+def paired_difference(main: dict[str, Any], arm: dict[str, Any], teacher: str) -> dict[str, Any] | None:
+    """The main chain's fine-tuned criterion minus the arm's, paired by original: for each (task,
+    seed) both chains fine-tuned, ``d_i = mean_main_i - mean_arm_i`` over their trajectories; returns
+    ``mean(d)``, its standard error ``std(d, ddof=1) / sqrt(n)`` (None for one pair), the n
+    differences and their lineages. Pairing removes the spread between originals, which dominates
+    the unpaired standard error over seeds. None when no lineage is in both."""
+    ours, theirs = _fine_tuned_by_lineage(main, teacher), _fine_tuned_by_lineage(arm, teacher)
+    shared = sorted(set(ours) & set(theirs))
+    if not shared:
+        return None
+    d = np.array([ours[key]["mean"] - theirs[key]["mean"] for key in shared])
+    return {
+        "pairs": len(shared),
+        "mean": float(d.mean()),
+        "se": float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else None,
+        "differences": [float(x) for x in d],
+        "lineages": [{"task": task, "seed": seed} for task, seed in shared],
+    }
+
+
 def arm_comparisons(summary: dict[str, Any]) -> list[dict[str, Any]]:
     """Per arm, iteration and teacher: the main chain's fine-tuned criterion minus the arm's, at the
     same iteration (equal fine-tuning budget; higher is more human-like to the teacher), with the
-    standard error of the difference over trajectories and over policies (seeds)."""
+    standard error of the difference over trajectories and over policies (seeds), and the same
+    difference paired by original (``paired``, see ``paired_difference``)."""
     main = {r["k"]: r for r in summary["iterations"]}
     out = []
     for name, records in summary.get("arms", {}).items():
@@ -97,6 +130,7 @@ def arm_comparisons(summary: dict[str, Any]) -> list[dict[str, Any]]:
                         "difference": a["mean"] - b["mean"],
                         "se_trajectories": float(np.hypot(a["sem_trajectories"], b["sem_trajectories"])),
                         "se_policies": by_policies,
+                        "paired": paired_difference(ours, arm_record, teacher),
                     }
                 )
     return out
@@ -128,16 +162,25 @@ def _arm_markdown(summary: dict[str, Any]) -> list[str]:
             "",
         ]
         lines += [
-            "| iteration | arm | teacher | criterion | Policy+RM | arm | difference | s.e. (trajectories) | s.e. (seeds) |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| iteration | arm | teacher | criterion | Policy+RM | arm | difference | s.e. (trajectories) | s.e. (seeds) "
+            "| paired by original: mean (s.e., pairs) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for c in comparisons:
             seeds = "–" if c["se_policies"] is None else f"{c['se_policies']:.3g}"
             lines.append(
                 f"| {c['k']} | {c['arm']} | {c['teacher']} | {c['criterion']} | {c['main']['mean']:.4g} | "
-                f"{c['arm_set']['mean']:.4g} | {c['difference']:+.3g} | {c['se_trajectories']:.3g} | {seeds} |"
+                f"{c['arm_set']['mean']:.4g} | {c['difference']:+.3g} | {c['se_trajectories']:.3g} | {seeds} | "
+                f"{_paired_cell(c.get('paired'))} |"
             )
     return lines
+
+
+def _paired_cell(paired: dict[str, Any] | None) -> str:
+    if paired is None:
+        return "–"
+    se = "–" if paired["se"] is None else f"{paired['se']:.3g}"
+    return f"{paired['mean']:+.3g} ({se}, {paired['pairs']})"
 
 
 def _number(value: float | None) -> str:

@@ -111,11 +111,12 @@ def test_criterion_by_set_groups_by_task_kind_and_iteration() -> None:
 
 def test_criterion_by_policy_gives_each_policy_with_its_parent() -> None:
     batch = _batch()
-    batch.policies[10] |= {"parent_id": 11, "task": "A"}
-    batch.policies[11] |= {"parent_id": None, "task": "A"}
+    batch.policies[10] |= {"parent_id": 11, "task": "A", "seed": 4}
+    batch.policies[11] |= {"parent_id": None, "task": "A", "seed": 4}
     rows = {r["policy_id"]: r for r in criterion_by_policy(batch, {1: 1.0, 2: 3.0, 3: -1.0, 4: 0.5, 5: 0.25})}
     assert set(rows) == {10, 11, 12, 13}
     assert rows[10]["parent_id"] == 11 and rows[10]["kind"] == "rm_finetuned" and rows[10]["task"] == "A"
+    assert rows[10]["seed"] == rows[11]["seed"] == 4 and rows[12]["seed"] is None
     assert rows[10]["mean"] == 2.0 and rows[10]["trajectories"] == 2
     assert rows[10]["sem"] == pytest.approx(1.0 / np.sqrt(2))  # std 1 over 2 trajectories
     assert rows[11]["mean"] == -1.0 and rows[11]["sem"] == 0.0 and rows[11]["parent_id"] is None
@@ -254,12 +255,19 @@ def _record(k: int, iteration_id: int, kind: str, policy_means: list[float], std
             "policy_id": 10 * iteration_id + i,
             "kind": kind,
             "iteration_id": iteration_id,
+            "task": "HandOver",
+            "seed": i,
+            "parent_id": None,
             "mean": m,
+            "sem": 0.1,
             "trajectories": 20,
         }
         for i, m in enumerate(policy_means)
     ]
-    original = {"policy_id": 1, "kind": "original", "iteration_id": 1, "mean": -9.0, "trajectories": 20}
+    original = {
+        "policy_id": 1, "parent_id": None, "task": "HandOver", "kind": "original", "iteration_id": 1,
+        "mean": -9.0, "sem": 0.2, "trajectories": 20,
+    }  # fmt: skip
     mean = float(np.mean(policy_means))
     spread = float(np.sqrt(std**2 + np.var(policy_means)))  # the std of the pooled trajectories
     by_set = [
@@ -302,7 +310,28 @@ def test_arm_comparisons_give_the_difference_of_the_fine_tuned_sets_with_its_sta
         np.std([1.0, 2.0, 3.0], ddof=1) / np.sqrt(3), np.std([0.0, 0.5, 1.0], ddof=1) / np.sqrt(3)
     )
     assert c["se_policies"] == pytest.approx(seeds)
+    # Paired by original (seed): differences 1, 1.5, 2.
+    assert c["paired"]["pairs"] == 3 and c["paired"]["differences"] == pytest.approx([1.0, 1.5, 2.0])
+    assert c["paired"]["mean"] == pytest.approx(1.5)
+    assert c["paired"]["se"] == pytest.approx(0.5 / np.sqrt(3))
+    assert c["paired"]["se"] < c["se_policies"]  # the originals' spread cancels
     assert arm_comparisons({"iterations": [], "arms": summary["arms"]}) == []
+
+
+def test_paired_difference_pairs_only_lineages_both_chains_fine_tuned() -> None:
+    from dexprefs.simulate.report import paired_difference
+
+    main = _record(2, 2, "rm_finetuned", [1.0, 2.0, 3.0], 0.5)
+    arm = _record(2, 5, "task_finetuned", [0.0, 4.0], 0.5)  # seeds 0 and 1 only
+    paired = paired_difference(main, arm, "t")
+    assert paired is not None
+    assert paired["lineages"] == [{"task": "HandOver", "seed": 0}, {"task": "HandOver", "seed": 1}]
+    assert paired["differences"] == pytest.approx([1.0, -2.0]) and paired["mean"] == pytest.approx(-0.5)
+    lone = paired_difference(main, _record(2, 5, "task_finetuned", [0.5], 0.5), "t")
+    assert lone is not None and lone["pairs"] == 1 and lone["se"] is None
+    for row in arm["teachers"]["t"]["criterion_by_policy"]:
+        row.pop("seed", None)  # a summary written before rows carried the seed
+    assert paired_difference(main, arm, "t") is None
 
 
 def _summary_record(k: int) -> dict:
@@ -341,3 +370,23 @@ def test_summary_markdown_tables_the_binomial_test_c_hf_and_diversity() -> None:
     assert "| 2 | HandOver | rm_finetuned | 0.5 | 80 | 0.0123 |" in text
     assert "| 1 | HandOver | original | 1.23 | 3 | 60 |" in text
     assert "| 2 | HandOver | 0.70 ± 0.10 (3) | 0.68 ± 0.05 (3) |" in text
+
+
+def test_summary_markdown_gives_each_arm_the_difference_paired_by_original() -> None:
+    from dexprefs.simulate import summary_markdown
+
+    def record(iteration_id: int, kind: str, policy_means: list[float]) -> dict:
+        out = _summary_record(2) | {"iteration_id": iteration_id}
+        teacher = out["teachers"]["t"] | _record(2, iteration_id, kind, policy_means, 0.5)["teachers"]["t"]
+        out["teachers"] = {"t": teacher | {"preference": None}}
+        return out
+
+    summary = {
+        "teachers": {"t": {}},
+        "iterations": [_summary_record(1), record(2, "rm_finetuned", [1.0, 2.0, 3.0])],
+        "arms": {"task-only": [record(5, "task_finetuned", [0.0, 0.5, 1.0])]},
+    }
+    text = summary_markdown(summary)
+    row = next(line for line in text.splitlines() if line.startswith("| 2 | task-only | t | jerk |"))
+    assert row.endswith(f"| +1.5 ({0.5 / np.sqrt(3):.3g}, 3) |"), row
+    assert "| +1.5 |" in row  # the unpaired difference of the set means is the same here
