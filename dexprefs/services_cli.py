@@ -43,11 +43,23 @@ def serve(
 
 
 def worker(
-    queues: Annotated[str, typer.Option(help="comma-separated: sim, train")] = "sim,train",
+    queues: Annotated[
+        str, typer.Option(help="comma-separated: sim, train, gpu (training jobs whose config asks for cuda)")
+    ] = "sim,train",
     concurrency: Annotated[int, typer.Option()] = 1,
 ) -> None:
-    """Run a Celery worker on the given queues."""
-    os.execvp(sys.executable, services.worker_command(queues, concurrency))
+    """Run a Celery worker on the given queues. A GPU machine's worker takes ``gpu`` (and may take
+    ``train``); the PPO and RM jobs of an iteration whose ``ppo``/``finetune_ppo``/``rm`` config
+    says ``"device": "cuda"`` go to ``gpu``."""
+    from server.jobs import QUEUES
+
+    names = [name.strip() for name in queues.split(",") if name.strip()]
+    unknown = [name for name in names if name not in QUEUES]
+    if not names:
+        raise fail(f"--queues: name at least one of {', '.join(QUEUES)}")
+    if unknown:
+        raise fail(f"--queues: unknown queue {', '.join(unknown)}; known: {', '.join(QUEUES)}")
+    os.execvp(sys.executable, services.worker_command(",".join(names), concurrency))
 
 
 def up(

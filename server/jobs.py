@@ -23,6 +23,10 @@ log = logging.getLogger(__name__)
 
 QUEUE_OF = {"sim": "sim", "ppo": "train", "rm": "train", "iteration": "sim", "system": "sim"}
 """Task-name prefix -> queue: simulation and rendering on ``sim``, training on ``train``."""
+GPU_QUEUE = "gpu"
+"""The queue of the training jobs whose config asks for a CUDA device (``worker.iteration_jobs.job_queue``):
+only a worker started with ``--queues gpu`` takes them."""
+QUEUES = ("sim", "train", GPU_QUEUE)
 
 
 @lru_cache
@@ -34,9 +38,14 @@ def queue_for(task_name: str) -> str:
     return QUEUE_OF.get(task_name.split(".", 1)[0], "sim")
 
 
-def send_now(settings: Settings, task_name: str, *args: Any) -> None:
-    celery_client(settings.broker_url, settings.result_backend).send_task(
-        task_name, args=list(args), queue=queue_for(task_name), routing_key=queue_for(task_name)
+def send_now(settings: Settings, task_name: str, *args: Any, queue: str | None = None) -> Any:
+    """Send ``task_name(*args)`` to ``queue``, by default the task name's (:func:`queue_for`);
+    returns Celery's ``AsyncResult`` (the loop itself never waits on one)."""
+    queue = queue or queue_for(task_name)
+    if queue not in QUEUES:
+        raise ValueError(f"unknown queue {queue!r}; known: {', '.join(QUEUES)}")
+    return celery_client(settings.broker_url, settings.result_backend).send_task(
+        task_name, args=list(args), queue=queue, routing_key=queue
     )
 
 

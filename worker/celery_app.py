@@ -1,4 +1,5 @@
-"""The Celery app of the workers: queues ``sim`` (rollouts, rendering) and ``train`` (PPO, RM)."""
+"""The Celery app of the workers: queues ``sim`` (rollouts, rendering), ``train`` (PPO, RM) and
+``gpu`` (PPO and RM jobs whose config asks for a CUDA device)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from celery.signals import worker_init, worker_process_init
 from kombu import Exchange, Queue
 
 from server.config import get_settings
-from server.jobs import queue_for
+from server.jobs import QUEUES, queue_for
 from worker.jobs import JobNotClaimed
 
 logger = logging.getLogger(__name__)
@@ -37,7 +38,7 @@ def make_celery() -> Celery:
         task_cls=SkipsDuplicateMessages,
     )
     app.conf.update(
-        task_queues=tuple(Queue(name, Exchange(name), routing_key=name) for name in ("sim", "train")),
+        task_queues=tuple(Queue(name, Exchange(name), routing_key=name) for name in QUEUES),
         task_default_queue="sim",
         task_routes=(lambda name, args, kwargs, options, task=None, **kw: {"queue": queue_for(name)},),
         # Tasks take ids and are idempotent, so a message may be acknowledged only after the work.

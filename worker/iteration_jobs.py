@@ -17,14 +17,17 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
-from server.db.models import Iteration, Job, JobStatus
+from server.db.models import Iteration, Job, JobStatus, Policy
+from server.jobs import GPU_QUEUE
 from server.repositories import jobs as jobs_repo
 from worker.evaluation import EVALUATE
 
 Send = Callable[..., None]
-"""``send(task_name, *args)``: sends a Celery task by name (``server.jobs.send_now`` in workers)."""
-Outbox = list[tuple[str, tuple[Any, ...]]]
-"""``(task_name, args)`` of the messages to send once the transaction committed."""
+"""``send(task_name, *args[, queue=name])``: sends a Celery task by name, to the task name's queue
+unless ``queue`` is given (``server.jobs.send_now`` in workers)."""
+Outbox = list[tuple[str, tuple[Any, ...], str | None]]
+"""``(task_name, args, queue)`` of the messages to send once the transaction committed; queue None
+is the task name's."""
 
 TRAIN_POLICY = "ppo.train_policy"
 COLLECT = "sim.collect_trajectories"
@@ -63,6 +66,33 @@ class Step:
         return int(self.config.get("max_attempts", DEFAULT_MAX_ATTEMPTS))
 
 
+def asks_for_cuda(device: object) -> bool:
+    """Whether a config's ``device`` ("cpu", "cuda", "cuda:N") names a CUDA device."""
+    return isinstance(device, str) and device.split(":", 1)[0] == "cuda"
+
+
+def job_queue(session: Session, job: Job, config: dict[str, Any]) -> str | None:
+    """``gpu`` for a training job whose config asks for a CUDA device, else None (the task name's
+    queue): a PPO job by its policy's config (the PPO config the worker trains with, a fine-tune's
+    merged one included), an RM job (train or the warm-up of pair selection) by the iteration's
+    ``rm.device``."""
+    if job.kind == TRAIN_POLICY:
+        policy = session.get(Policy, job.target_id)
+        device = (policy.config or {}).get("device") if policy is not None else None
+    elif job.kind in (TRAIN_RM, SELECT_PAIRS):
+        device = (config.get("rm") or {}).get("device")
+    else:
+        return None
+    return GPU_QUEUE if asks_for_cuda(device) else None
+
+
+def job_message(
+    session: Session, job: Job, config: dict[str, Any]
+) -> tuple[str, tuple[Any, ...], str | None]:
+    """The outbox entry that (re)sends ``job``: its task name, arguments and queue."""
+    return job.kind, task_args(job, config), job_queue(session, job, config)
+
+
 def task_args(job: Job, config: dict[str, Any]) -> tuple[Any, ...]:
     """The arguments of the job's Celery task: ``(target_id, job_id, *extra)``."""
     if job.kind == COLLECT and job.iteration_id is not None:
@@ -91,7 +121,7 @@ def phase_job(step: Step, kind: str, target_id: int, message: str | None = None)
         )
         step.session.add(job)
         step.session.flush()
-        step.outbox.append((kind, task_args(job, step.config)))
+        step.outbox.append(job_message(step.session, job, step.config))
     return job
 
 
@@ -112,11 +142,14 @@ def settled(step: Step, jobs: list[Job]) -> bool:
             job.status = JobStatus.queued
             job.queued_at = utcnow()
             job.message = f"sent again after attempt {job.attempts} failed: {reason}"
-            step.outbox.append((job.kind, task_args(job, step.config)))
+            step.outbox.append(job_message(step.session, job, step.config))
     return done
 
 
 def send_all(send: Send, outbox: Outbox) -> None:
     """Send the outbox's messages in order."""
-    for name, args in outbox:
-        send(name, *args)
+    for name, args, queue in outbox:
+        if queue is None:
+            send(name, *args)
+        else:
+            send(name, *args, queue=queue)

@@ -17,7 +17,7 @@ from server.db.base import utcnow
 from server.db.models import Iteration, IterationStatus, JobStatus
 from server.db.session import Database, begin_write
 from server.repositories import jobs as jobs_repo
-from worker.iteration_jobs import DEFAULT_MAX_ATTEMPTS, RESENDABLE, Outbox, Send, send_all, task_args
+from worker.iteration_jobs import DEFAULT_MAX_ATTEMPTS, RESENDABLE, Outbox, Send, job_message, send_all
 
 STALE_SECONDS = 60.0
 """A running job whose heartbeat (every 5 s) is this old has lost its worker."""
@@ -77,7 +77,7 @@ def reap_stale_jobs(
                         f"heartbeat stopped (last {beat}); sent again after attempt {job.attempts} of {limit}"
                     )
                 job.status, job.queued_at = JobStatus.queued, now
-                outbox.append((job.kind, task_args(job, config)))
+                outbox.append(job_message(session, job, config))
                 reaped.append(Reaped(job.id, True, job.message))
             else:
                 job.status = JobStatus.failed

@@ -51,11 +51,14 @@ def _reward_hook(
         return None
     import sim
     from server.db.models import RewardModel, RewardModelStatus
+    from worker.training.devices import torch_device
     from worker.training.finetune import FinetuneRewardConfig, PPORewardHook, make_reward_wrapper
     from worker.training.ppo.checkpoints import load_agent
     from worker.training.rm.export import load_reward_model
 
     finetune = FinetuneRewardConfig(**policy.config.get("finetune", {}))
+    # The PPO networks' device: r_HF is computed beside them.
+    device = torch_device(str(policy.config.get("device", "cpu")))
     reward_model = None
     if finetune.variant in ("rm", "kl_ablation"):
         rm_id = policy.config.get("reward_model_id")
@@ -64,11 +67,11 @@ def _reward_hook(
             if row is None or row.status != RewardModelStatus.ready or not row.path:
                 raise RuntimeError(f"policy {policy.id} needs a ready reward model, got {rm_id!r}")
             rm_path = row.path
-        reward_model = load_reward_model(store.path(rm_path))
+        reward_model = load_reward_model(store.path(rm_path), device=device)
     probe = sim.make(policy.task, num_envs=1)
     n_hands = probe.n_hands
     probe.close()
-    wrapper = make_reward_wrapper(finetune, reward_model, n_envs=num_envs, n_hands=n_hands)
+    wrapper = make_reward_wrapper(finetune, reward_model, n_envs=num_envs, n_hands=n_hands, device=device)
     reference = None
     if finetune.variant == "kl_ablation":
         if init_from is None:

@@ -188,3 +188,38 @@ def test_launched_stops_the_workers_when_the_api_cannot_start(tmp_path):
     assert "address already in use" in str(caught.value).lower()
     assert (tmp_path / "worker-0.log").exists()  # the worker was started ...
     assert _children() == before  # ... and is gone (stopped and reaped), like the API
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_a_gpu_worker_takes_the_gpu_queue_and_nothing_else(tmp_path):
+    from celery.exceptions import TimeoutError as ResultTimeout
+
+    from server.config import Settings
+    from server.jobs import send_now
+
+    env = _environment(tmp_path)
+    settings = Settings(
+        environment="test", database_url=env["DEXPREFS_DATABASE_URL"], broker_url=env["DEXPREFS_BROKER_URL"],
+        result_backend=env["DEXPREFS_RESULT_BACKEND"], secret_key=TEST_SECRET,
+    )  # fmt: skip
+    with services.launched(workers=1, queues="gpu", env=env, log_dir=tmp_path / "logs", cwd=ROOT) as running:
+        _wait_for_line(tmp_path / "logs" / "worker-0.log", "ready.", 180)
+        on_gpu = send_now(settings, "system.ping", queue="gpu")
+        on_sim = send_now(settings, "system.ping")  # the task name's queue, sim: no worker here takes it
+        answer = on_gpu.get(timeout=120)
+        assert answer["pid"] == running.workers[0].pid and answer["schema"]
+        with pytest.raises(ResultTimeout):
+            on_sim.get(timeout=5)
+    with pytest.raises(ValueError, match="unknown queue 'gpus'"):
+        send_now(settings, "system.ping", queue="gpus")
+
+
+def test_the_worker_command_refuses_an_unknown_queue_in_one_line():
+    from typer.testing import CliRunner
+
+    from dexprefs.cli import app
+
+    result = CliRunner().invoke(app, ["worker", "--queues", "sim,gpus"])
+    assert result.exit_code == 1
+    assert result.output.strip() == "error: --queues: unknown queue gpus; known: sim, train, gpu"

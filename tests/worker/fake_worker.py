@@ -33,8 +33,15 @@ CONFIG = {
 
 
 class Outbox(list):
-    def __call__(self, name, *args):
+    """Records ``(name, args)`` of each send, and the queue a send named (None: the task's) by job id."""
+
+    def __init__(self):
+        super().__init__()
+        self.queues = {}
+
+    def __call__(self, name, *args, queue=None):
         self.append((name, args))
+        self.queues[args[1]] = queue
 
     def take(self):
         items = list(self)

@@ -315,3 +315,55 @@ def test_pretrained_originals_record_their_starting_checkpoint(db):
         ("CatchUnderarm", 0): "pretrained/CatchUnderarm", ("CatchUnderarm", 1): "pretrained/CatchUnderarm",
     }  # fmt: skip
     assert all(p.config["total_iterations"] == 4 for p in policies)  # each trains the ppo budget
+
+
+def test_training_jobs_that_ask_for_cuda_go_to_the_gpu_queue_and_are_resent_there(db, make_user):
+    send = Outbox()
+    config = CONFIG | {"tasks": ["HandOver"], "pairs_per_batch": 2}  # two seeds, trained one after the other
+    config |= {"ppo": {"total_iterations": 4, "device": "cuda"}, "rm": {"max_steps": 10, "device": "cuda:0"}}
+    iteration_id = make_iteration(db, config)
+    advance_iteration(db, iteration_id, send)
+    ((name, args),) = train = send.take()
+    assert name == "ppo.train_policy" and send.queues[args[1]] == "gpu"
+    with db.session() as session:  # the worker trains with the policy's config, which says cuda
+        assert session.get(Policy, args[0]).config["device"] == "cuda"
+
+    # The reaper sends a lost GPU job to the GPU queue again.
+    with db.session() as session:
+        job = session.get(Job, args[1])
+        job.status, job.attempts, job.heartbeat_at = JobStatus.running, 1, utcnow() - timedelta(seconds=120)
+        session.commit()
+    send.queues.clear()
+    (reaped,) = reap_stale_jobs(db, send, stale_seconds=60)
+    assert reaped.resent and send.take() == train and send.queues == {args[1]: "gpu"}
+
+    play(db, train)
+    advance_iteration(db, iteration_id, send)
+    ((name, args),) = second = send.take()
+    assert name == "ppo.train_policy" and send.queues[args[1]] == "gpu"
+    play(db, second)
+    advance_iteration(db, iteration_id, send)
+    collect = send.take()
+    assert [n for n, _ in collect] == ["sim.collect_trajectories"] * 2
+    assert all(send.queues[a[1]] is None for _, a in collect)
+    play(db, collect)
+    advance_iteration(db, iteration_id, send)
+    renders = send.take()
+    assert renders and all(send.queues[a[1]] is None for _, a in renders)  # simulation stays on its queue
+    play(db, renders)
+    advance_iteration(db, iteration_id, send)
+    with db.session() as session:
+        batch = session.scalars(select(Batch).where(Batch.iteration_id == iteration_id)).one()
+    label_all(db, batch.id, make_user("labeler").id)
+    assert advance_iteration(db, iteration_id, send) == "training_rm"
+    ((name, args),) = send.take()
+    assert name == "rm.train" and send.queues[args[1]] == "gpu"
+
+
+def test_training_jobs_without_a_cuda_device_keep_the_task_names_queue(db):
+    send = Outbox()
+    iteration_id = make_iteration(db, CONFIG | {"ppo": {"total_iterations": 4, "device": "cpu"}})
+    advance_iteration(db, iteration_id, send)
+    sent = send.take()
+    assert [n for n, _ in sent] == ["ppo.train_policy"] * 2
+    assert [send.queues[a[1]] for _, a in sent] == [None, None]

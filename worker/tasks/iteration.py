@@ -31,8 +31,8 @@ app.conf.beat_schedule = {
 }
 
 
-def _send(name: str, *args: Any) -> None:
-    send_now(get_settings(), name, *args)
+def _send(name: str, *args: Any, queue: str | None = None) -> None:
+    send_now(get_settings(), name, *args, queue=queue)
 
 
 @app.task(name="iteration.advance", acks_late=True)

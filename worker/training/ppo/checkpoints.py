@@ -101,7 +101,9 @@ def load_checkpoint(path: str | Path, with_optimizer: bool = True) -> Checkpoint
     agent.load_state_dict(load_file(str(path / MODEL_FILE)))
     optim: dict[str, Any] = {}
     if with_optimizer and (path / OPTIM_FILE).is_file():
-        optim = torch.load(path / OPTIM_FILE, weights_only=True)
+        # On the CPU, whatever device saved it: Adam's load_state_dict moves its state to the
+        # parameters' device, and the RNG states are CPU tensors.
+        optim = torch.load(path / OPTIM_FILE, map_location="cpu", weights_only=True)
     return Checkpoint(path=path, agent=agent, config=config, state=state, optim=optim)
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from worker.training.devices import torch_device
 from worker.training.ppo.buffer import RolloutBuffer
 from worker.training.ppo.checkpoints import (
     Checkpoint,
@@ -122,7 +123,7 @@ def train_policy(
     once it is large, so a high `kl` next to an `lr` at its floor is the schedule at work.
     """
     cfg = config
-    dev = torch.device(cfg.device)
+    dev = torch_device(cfg.device)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from worker.training.devices import torch_device
 from worker.training.rm.config import ProgressFn, RMTrainConfig
 from worker.training.rm.labelers import LabelerNoise, label_counts, labelers_of
 from worker.training.rm.loss import bradley_terry_loss
@@ -94,7 +95,7 @@ def init_model(
         model = RewardModel(RewardModelConfig(window=config.window))
     if parent is not None:
         load_parent(model, parent)
-    return model.to(config.device)
+    return model.to(torch_device(config.device))
 
 
 class RewardModelTrainer:
@@ -114,7 +115,7 @@ class RewardModelTrainer:
             raise ValueError("no training windows: every pair is shorter than the window or was dropped")
         assert train.window == config.window, (train.window, config.window)
         self.config = config
-        self.device = torch.device(config.device)
+        self.device = torch_device(config.device)
         self.model = model if model is not None else init_model(config)
         self.warm_started = warm_started
         self.train_ds = train
