@@ -1,5 +1,6 @@
 # Production-shaped stack: PostgreSQL, Redis, a one-shot migration, the API and two workers
-# (one per queue, so that training can move to GPU machines). Usage:
+# (one per queue, so that training can move to GPU machines: the PPO and RM jobs whose config says
+# "device": "cuda" go to the queue gpu, taken by `dexprefs worker --queues gpu` on such a machine). Usage:
 #   DEXPREFS_SECRET_KEY=$(python -c 'import secrets; print(secrets.token_urlsafe(48))') docker compose up -d
 #   docker compose run --rm api dexprefs user add admin --role admin
 x-dexprefs-env: &dexprefs-env
@@ -7,6 +8,7 @@ x-dexprefs-env: &dexprefs-env
   DEXPREFS_DATABASE_URL: postgresql+psycopg://dexprefs:dexprefs@postgres:5432/dexprefs
   DEXPREFS_BROKER_URL: redis://redis:6379/0
   DEXPREFS_RESULT_BACKEND: redis://redis:6379/1
+  DEXPREFS_DATA_DIR: /data
   DEXPREFS_ARTIFACTS_DIR: /data/artifacts
   DEXPREFS_SECRET_KEY: ${DEXPREFS_SECRET_KEY:?set DEXPREFS_SECRET_KEY}
 
