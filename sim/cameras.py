@@ -159,6 +159,10 @@ def _register_defaults() -> None:
     # the door stands between the hands and where their fingers point (the fitted side view would
     # look at it from behind): from the hands' side (+x), oblique, over the shoulders of the hands
     door = CameraPreset(azimuth=200.0, elevation=-30.0, margin=1.15)
+    # DoorCloseOutward's hands work beside the leaves that stand open towards −x: from −x and above,
+    # looking into the open leaves, so that both hands' fingers show beside the posts (level from
+    # +x the leaves hide the fingers)
+    door_behind = CameraPreset(azimuth=0.0, elevation=-35.0, margin=1.15)
     side = CameraPreset(elevation=-30.0, margin=1.05)
     # a small object lying on the table well below the hands (Pen, Scissors): the side view cuts it
     # off at the bottom edge; steeper and wider keeps it and both hands in the frame
@@ -185,7 +189,8 @@ def _register_defaults() -> None:
         (switch, ("Switch",)),
         (side, ("BottleCap",)),
         (loose, ("Pen", "Scissors")),
-        (door, ("DoorOpenInward", "DoorOpenOutward", "DoorCloseInward", "DoorCloseOutward")),
+        (door, ("DoorOpenInward", "DoorOpenOutward", "DoorCloseInward")),
+        (door_behind, ("DoorCloseOutward",)),
     ]
     for preset, names in groups:
         for name in names:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import mujoco
 
-from sim.tasks.articulated import DoorCloseInward, DoorOpenInward, DoorOpenOutward, Switch
+from sim.tasks.articulated import DoorCloseInward, DoorCloseOutward, DoorOpenInward, DoorOpenOutward, Switch
 from sim.tasks.base import Task
 from sim.tasks.catch import (
     CatchAbreast,
@@ -24,6 +24,7 @@ from sim.tasks.grasp_and_place import GraspAndPlace, GraspAndPlaceEgg
 from sim.tasks.hand_over import HandOver
 from sim.tasks.lift_underarm import LiftUnderarm
 from sim.tasks.shadow_hand import ShadowHand
+from sim.tasks.swing_cup import SwingCup
 from sim.tasks.table import BlockStack, PushBlock
 from sim.vec import VecEnv
 
@@ -51,6 +52,8 @@ TASKS: dict[str, type[Task]] = {
         Pen,
         Scissors,
         BottleCap,
+        DoorCloseOutward,
+        SwingCup,
     )
 }
 
@@ -74,6 +77,9 @@ SEEN_TASKS = (
     "BottleCap",
 )
 UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "GraspAndPlaceEgg")
+OPTIONAL_TASKS = ("DoorCloseOutward", "SwingCup")
+"""Registered tasks outside the paper's seen and unseen lists (TASKS.md's optional Bi-DexHands tasks):
+`list_tasks` includes them; the reports give them no paper split."""
 
 GYM_NAMESPACE = "DexPrefs"
 

@@ -250,10 +250,21 @@ def door_open_reward(fd_r: Array, fd_l: Array, y_r: Array, y_l: Array, scale: fl
     return 2.0 - fd_r - fd_l + np.where(gate, scale * np.abs(y_r - y_l), 0.0)
 
 
-def door_close_reward(fd_r: Array, fd_l: Array, y_r: Array, y_l: Array) -> Array:
-    """DoorCloseInward: ``2 − fd_R − fd_L + [fd_R < 0.5 ∧ fd_L < 0.5]·(1 − 2·|yR − yL|)``."""
+DOOR_CLOSE_OUTWARD_CONSTANT = 6.0
+"""DoorCloseOutward: the fork's constant term of the reward (the other door tasks' is 2)."""
+
+DOOR_CLOSE_OUTWARD_RESET_FD = 3.0
+"""DoorCloseOutward: the episode resets when either hand's ``fd ≥ 3`` m (the other door tasks: 1.5)."""
+
+
+def door_close_reward(fd_r: Array, fd_l: Array, y_r: Array, y_l: Array, constant: float = 2.0) -> Array:
+    """DoorCloseInward / DoorCloseOutward: ``c − fd_R − fd_L + [fd_R < 0.5 ∧ fd_L < 0.5]·(1 − 2·|yR − yL|)``.
+
+    ``yX`` is the y coordinate of leaf X's handle point; ``constant`` ``c`` is 2 (the fork's
+    DoorCloseOutward: 6).
+    """
     gate = (fd_r < DOOR_GATE_FD) & (fd_l < DOOR_GATE_FD)
-    return 2.0 - fd_r - fd_l + np.where(gate, 1.0 - 2.0 * np.abs(y_r - y_l), 0.0)
+    return constant - fd_r - fd_l + np.where(gate, 1.0 - 2.0 * np.abs(y_r - y_l), 0.0)
 
 
 def door_open_success(y_r: Array, y_l: Array) -> NDArray[np.bool_]:
@@ -363,3 +374,41 @@ def bottle_cap_reset(cap_z: Array, d_right: Array, d_left: Array) -> NDArray[np.
         | (d_right >= BOTTLE_CAP_RESET_RIGHT)
         | (d_left >= BOTTLE_CAP_RESET_LEFT)
     )
+
+
+SWING_CUP_GATE_FD = 0.4
+"""SwingCup: the turning term counts once both hands' ``fd < 0.4``."""
+
+SWING_CUP_ROT_SCALE = 5.0
+"""SwingCup: the numerator of the turning term ``5/(|rot| + 0.1) − 1``."""
+
+SWING_CUP_ROT_EPS = 0.1
+"""SwingCup: ``rot_eps`` of the turning term."""
+
+SWING_CUP_SUCCESS_ROT = 0.785
+"""SwingCup: success when the cup's rotation error to its goal ``rot < 0.785`` rad (45°)."""
+
+SWING_CUP_RESET_Z = 0.3
+"""SwingCup: the episode resets when the cup's root is at z ≤ 0.3 m (off the table)."""
+
+
+def swing_cup_reward(fd_r: Array, fd_l: Array, rot: Array) -> Array:
+    """SwingCup: ``−fd_R − fd_L + [fd_R < 0.4 ∧ fd_L < 0.4]·(5/(|rot| + 0.1) − 1)``.
+
+    ``fd_X`` is hand X's fingertip distance to its own handle point and ``rot`` the cup's rotation
+    error to its goal orientation (`sim.rotations.rotation_distance`): π at reset (the goal is the
+    cup turned half a turn about z), where the gated term is 0.54; 4.65 at success (0.785 rad).
+    """
+    gate = (fd_r < SWING_CUP_GATE_FD) & (fd_l < SWING_CUP_GATE_FD)
+    turn = SWING_CUP_ROT_SCALE / (np.abs(rot) + SWING_CUP_ROT_EPS) - 1.0
+    return -fd_r - fd_l + np.where(gate, turn, 0.0)
+
+
+def swing_cup_success(rot: Array) -> NDArray[np.bool_]:
+    """SwingCup: ``rot < 0.785``."""
+    return rot < SWING_CUP_SUCCESS_ROT
+
+
+def swing_cup_reset(cup_z: Array) -> NDArray[np.bool_]:
+    """SwingCup's reset rule: ``cup_z ≤ 0.3``."""
+    return cup_z <= SWING_CUP_RESET_Z

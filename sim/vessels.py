@@ -15,11 +15,20 @@ Bi-DexHands loads both from SAPIEN PartNet-Mobility meshes (``mjcf/bucket/100454
   LiftUnderarm's 0.4 m table with its frame at the task's start height 0.45 m. Density 1000 as the
   fork's ``object_asset_options`` (about 4 kg: the mesh pot's convex hull would be heavier still).
   The mesh's lid (a slide joint 0..0.06 m) is left out: the task never reads it.
+- SwingCup's cup (`add_cup`) is one free body too: a solid cylinder (radius 0.045 m, 0.12 m tall)
+  standing on its frame (the bottom centre), a visual dark disc on top for the opening, and two
+  handles on opposite sides along its local ±x, each a vertical capsule bar 0.085 m from the axis
+  held by two standoff boxes, with a 0.032 m gap to the wall for fingers to hook into. The task
+  points are the bars' centres (`CUP_HANDLE_POINT`). Density 500 as the fork's
+  ``object_asset_options`` (0.39 kg). The URDF's prismatic joint (0..0.108 m) is left out: the task
+  never reads it.
 """
 
 from __future__ import annotations
 
 import mujoco
+
+from sim.articulated import add_point_sensor
 
 BOX = mujoco.mjtGeom.mjGEOM_BOX
 FRICTION = [1.0, 0.005, 0.0001]
@@ -87,3 +96,56 @@ def add_pot_geoms(body: mujoco.MjsBody, name: str, collide: bool) -> None:
         body.add_geom(
             name=f"{name}_handle_{side}", type=BOX, size=list(POT_HANDLE_HALF), pos=list(offset), **extra
         )
+
+
+CUP_RADIUS = 0.045
+CUP_HALF_HEIGHT = 0.06
+"""The cup cylinder: radius 0.045 m, 0.12 m tall, standing on its frame (the bottom centre)."""
+CUP_HANDLE_POINT = (0.085, 0.0, 0.06)
+"""The right handle's task point (its bar's centre) in the cup frame; the left one is at −x."""
+CUP_HANDLE_RADIUS = 0.008
+CUP_HANDLE_HALF_LENGTH = 0.035
+CUP_STANDOFF_Z = 0.025
+"""The standoffs join the wall to the bar ±0.025 m above and below the task point."""
+CUP_DENSITY = 500.0
+CUP_RGBA = (0.92, 0.9, 0.85, 1.0)
+CUP_INSIDE_RGBA = (0.35, 0.22, 0.15, 1.0)
+CUP_HANDLE_RGBA = (0.2, 0.45, 0.75, 1.0)
+
+
+def add_cup(
+    scene: mujoco.MjSpec, name: str, pos: tuple[float, float, float], quat: tuple[float, ...]
+) -> None:
+    """A free cup ``name`` (free joint ``{name}:joint``) with its frame (the bottom centre) at ``pos``
+    / ``quat`` (wxyz): the cylinder ``{name}``, the handles ``{name}:handle0`` on its local +x and
+    ``{name}:handle1`` on −x, task points ``{name}:point0`` / ``{name}:point1`` at the bars' centres
+    (sites with ``framepos`` sensors of the same names)."""
+    body = scene.worldbody.add_body(name=name, pos=list(pos), quat=list(quat))
+    body.add_freejoint(name=f"{name}:joint")
+    common = {"condim": 4, "contype": 1, "conaffinity": 1, "friction": FRICTION, "density": CUP_DENSITY}
+    body.add_geom(
+        name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[CUP_RADIUS, CUP_HALF_HEIGHT, 0.0],
+        pos=[0.0, 0.0, CUP_HALF_HEIGHT], rgba=list(CUP_RGBA), **common,
+    )  # fmt: skip
+    body.add_geom(
+        name=f"{name}:inside", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[CUP_RADIUS - 0.006, 0.001, 0.0],
+        pos=[0.0, 0.0, 2.0 * CUP_HALF_HEIGHT], rgba=list(CUP_INSIDE_RGBA), contype=0, conaffinity=0,
+        mass=0.0,
+    )  # fmt: skip
+    hx, _, hz = CUP_HANDLE_POINT
+    stand = 0.5 * (hx - CUP_RADIUS)  # half the distance from the wall to the bar's axis
+    for k, sign in enumerate((1.0, -1.0)):
+        point = [sign * hx, 0.0, hz]
+        body.add_geom(
+            name=f"{name}:handle{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[CUP_HANDLE_RADIUS, CUP_HANDLE_HALF_LENGTH, 0.0], pos=point, rgba=list(CUP_HANDLE_RGBA),
+            **common,
+        )  # fmt: skip
+        for j, zsign in enumerate((1.0, -1.0)):
+            body.add_geom(
+                name=f"{name}:standoff{k}{j}", type=BOX, size=[stand, 0.006, 0.006],
+                pos=[sign * (CUP_RADIUS + stand), 0.0, hz + zsign * CUP_STANDOFF_Z],
+                rgba=list(CUP_HANDLE_RGBA), **common,
+            )  # fmt: skip
+        body.add_site(name=f"{name}:point{k}", pos=point, size=[0.005, 0.0, 0.0], group=3)
+        add_point_sensor(scene, f"{name}:point{k}")

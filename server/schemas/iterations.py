@@ -32,7 +32,7 @@ TASK_NAMES = (
     "ShadowHand", "HandOver", "CatchUnderarm", "CatchOver2Underarm", "CatchAbreast",
     "TwoCatchUnderarm", "CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "PushBlock", "BlockStack",
     "GraspAndPlace", "GraspAndPlaceEgg", "LiftUnderarm", "Switch", "DoorOpenOutward",
-    "DoorOpenInward", "DoorCloseInward", "Pen", "Scissors", "BottleCap",
+    "DoorOpenInward", "DoorCloseInward", "Pen", "Scissors", "BottleCap", "DoorCloseOutward", "SwingCup",
 )  # fmt: skip
 """The tasks an iteration can train: ``sim.list_tasks()``, listed here because the API process
 never imports sim (``tests/server/test_iterations.py`` checks that the two agree)."""

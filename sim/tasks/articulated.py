@@ -1,7 +1,8 @@
 """The articulated tasks: Switch (the fork's ``shadow_hand_switch.py``: two palm-down hands each
-press the hinged button of its own switch) and the door tasks DoorOpenOutward, DoorOpenInward and
-DoorCloseInward (``shadow_hand_door_*.py``: two hands open or close the two leaves of a double door),
-with the objects of `sim.articulated`.
+press the hinged button of its own switch) and the door tasks DoorOpenOutward, DoorOpenInward,
+DoorCloseInward and DoorCloseOutward (``shadow_hand_door_*.py``: two hands open or close the two leaves
+of a double door), with the objects of `sim.articulated`. DoorCloseOutward is optional: it is not
+among the paper's seen or unseen tasks (`sim.registry.OPTIONAL_TASKS`).
 
 The object is fixed to the world and has no free joint, so these tasks have no `ObjectSlot` and no
 goal: what moves is a hinge angle in ``qpos``. Each hand's fingertip distance ``fd`` is measured to
@@ -281,6 +282,50 @@ class DoorCloseInward(DoorTask):
 
     def _point_reward(self, fd: F64, pts: F64) -> F64:
         return rewards.door_close_reward(fd[:, 0], fd[:, 1], pts[:, 0, 1], pts[:, 1, 1])
+
+    def _point_score(self, pts: F64) -> F64:
+        return rewards.door_close_success(pts[:, 0, 1], pts[:, 1, 1]).astype(np.float64)
+
+
+DOOR_CLOSE_OUTWARD_HAND_X = 0.05
+"""DoorCloseOutward's hands start at x 0.05 (the fork's 0.9): DoorCloseInward's start mirrored
+across the door plane, so that the fingertips are again just past the open leaves' free edges."""
+
+
+class DoorCloseOutward(DoorTask):
+    """Push both open leaves of the outward door shut (upstream ``shadow_hand_door_close_outward``; optional).
+
+    - DoorOpenOutward's door (identity orientation) with both leaves open at π/2 at reset, towards
+      −x (away from the side the hands work from in DoorOpenOutward); the handle bars then face the
+      door's centre line. Hands at (0.05, ±0.5, 0.6), euler (π, ±1.57, 1.57): fingers along −x,
+      palms facing each other, each hand outside its open leaf, the fingertips just past the leaf's
+      free edge (x ≈ −0.43). Free bases, reach 0.5 m / 0.5 rad.
+    - Actions 52. Observations 417 (as DoorOpenOutward).
+    - Reward (upstream) ``6 − fd_R − fd_L + [fd_R < 0.5 ∧ fd_L < 0.5]·(1 − 2·|yR − yL|)``. Success
+      (latched) ``|yR − yL| < 0.5`` (each leaf below ~1.28 rad). Reset when either ``fd ≥ 3`` or
+      after 250 steps.
+
+    Not in Ding et al.'s lists (the fork's scripts call it "not solved"); the fork's file equals
+    upstream's. Deviations (besides `DoorTask`'s): the hands start at x 0.05, not the fork's 0.9.
+    With our door the leaves open away from x 0.9 (to x −0.39 at π/2) and the fingertips would start
+    ~0.83 m from their handles, ``fd`` ≈ 4.1 ≥ 3, so every episode would reset on its first step;
+    at x 0.05 (`DOOR_CLOSE_OUTWARD_HAND_X`: DoorCloseInward's start mirrored across the door plane)
+    ``fd`` is ≈ 0.5 per hand at reset, the handle bar being on the leaf's far side from the hand,
+    and the hands close the leaves by pushing their outer faces. Since the open leaves' handles
+    face each other, a hand outside its leaf cannot hook the bar; the fork's 6 and fd ≥ 3 are kept.
+    """
+
+    name = "DoorCloseOutward"
+    reset_fd = rewards.DOOR_CLOSE_OUTWARD_RESET_FD
+    base_pose = (*DOOR_POS, *OUTWARD)
+    hand_x = DOOR_CLOSE_OUTWARD_HAND_X
+    hand_y = 0.5
+    start_angles = (0.5 * np.pi, 0.5 * np.pi)
+
+    def _point_reward(self, fd: F64, pts: F64) -> F64:
+        return rewards.door_close_reward(
+            fd[:, 0], fd[:, 1], pts[:, 0, 1], pts[:, 1, 1], constant=rewards.DOOR_CLOSE_OUTWARD_CONSTANT
+        )
 
     def _point_score(self, pts: F64) -> F64:
         return rewards.door_close_success(pts[:, 0, 1], pts[:, 1, 1]).astype(np.float64)

@@ -195,4 +195,5 @@ def test_the_papers_split_is_the_registry_s_and_names_every_task():
     assert {task: paper_split(task) for task in ("HandOver", "GraspAndPlaceEgg", "NoSuchTask")} == {
         "HandOver": "seen", "GraspAndPlaceEgg": "unseen", "NoSuchTask": None
     }  # fmt: skip
-    assert all(paper_split(task) is not None for task in sim.list_tasks())
+    # the optional tasks (in neither of the paper's lists) have no split; every other task has one
+    assert [task for task in sim.list_tasks() if paper_split(task) is None] == list(sim.OPTIONAL_TASKS)

@@ -1,4 +1,4 @@
-"""The articulated tasks (Switch and the three door tasks): reward and success formulas against
+"""The articulated tasks (Switch and the four door tasks): reward and success formulas against
 hand-computed cases, the hinged objects and observation layouts, placed hinge angles, resets, and
 scripted motions that solve them."""
 
@@ -173,12 +173,14 @@ def test_scripted_press_solves_switch() -> None:
 
 # --------------------------------------------------------------------- the door tasks
 
-DOORS = ("DoorOpenOutward", "DoorOpenInward", "DoorCloseInward")
+DOORS = ("DoorOpenOutward", "DoorOpenInward", "DoorCloseInward", "DoorCloseOutward")
+CLOSING = ("DoorCloseInward", "DoorCloseOutward")
 OPEN = 0.5 * math.pi
 SUCCESS_AT = {  # both leaves at 0, 1.2 rad, π/2: |yR − yL| is 0.02, 0.44 / 0.59 (out / in), 0.72 / 0.88
     "DoorOpenOutward": {0.0: False, 1.2: False, OPEN: True},
     "DoorOpenInward": {0.0: False, 1.2: True, OPEN: True},
     "DoorCloseInward": {0.0: True, 1.2: False, OPEN: False},
+    "DoorCloseOutward": {0.0: True, 1.2: True, OPEN: False},
 }
 
 
@@ -198,6 +200,12 @@ def test_door_reward_hand_cases() -> None:
     # Close: open inward (±0.44) 2 - 0.6 + (1 - 1.76); closed 2 - 0.6 + (1 - 0.04).
     assert rewards.door_close_reward(a(0.3), a(0.3), a(0.44), a(-0.44)) == pytest.approx(0.64)
     assert rewards.door_close_reward(a(0.3), a(0.3), a(0.01), a(-0.01)) == pytest.approx(2.36)
+    # DoorCloseOutward's constant 6: open outward (±0.36) 6 - 1.0 + (1 - 1.44); closed 6 - 0.8 + 0.96;
+    # a hand at fd 0.5 closes the gate.
+    six = rewards.DOOR_CLOSE_OUTWARD_CONSTANT
+    assert rewards.door_close_reward(a(0.5), a(0.5), a(0.36), a(-0.36), constant=six) == pytest.approx(5.0)
+    assert rewards.door_close_reward(a(0.4), a(0.4), a(0.36), a(-0.36), constant=six) == pytest.approx(4.76)
+    assert rewards.door_close_reward(a(0.4), a(0.4), a(0.01), a(-0.01), constant=six) == pytest.approx(6.16)
     dy = a([0.02, 0.49, 0.51, 0.88])
     np.testing.assert_array_equal(rewards.door_open_success(0.5 * dy, -0.5 * dy), [0, 0, 1, 1])
     np.testing.assert_array_equal(rewards.door_close_success(0.5 * dy, -0.5 * dy), [1, 1, 0, 0])
@@ -219,7 +227,7 @@ def test_door_scene_layout_and_placed_angles(task: str) -> None:
     door_geoms = [g for g in range(m.ngeom) if m.geom(g).name.startswith("door")]
     primitive = {int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_CAPSULE)}
     assert door_geoms and {int(m.geom_type[g]) for g in door_geoms} == primitive
-    start = OPEN if task == "DoorCloseInward" else 0.0
+    start = OPEN if task in CLOSING else 0.0
     np.testing.assert_array_equal(t.joint_angles(env.state.qpos)[0], [start, start])
     obs, _, _, _ = env.step(np.zeros((1, 52)))
     xyzw = [0, 1, 0, 0] if t.inward else [0, 0, 0, 1]
@@ -234,8 +242,9 @@ def test_door_scene_layout_and_placed_angles(task: str) -> None:
         fd = [rewards.fingertip_distance(tips[:, h], pts[:, h])[0] for h in range(2)]
         dy = 2 * handle_y(q, t.inward)
         gate = max(fd) < 0.5
-        if task == "DoorCloseInward":
-            expected, success = 2 - sum(fd) + gate * (1 - 2 * dy), dy < 0.5
+        if task in CLOSING:
+            c = 6 if task == "DoorCloseOutward" else 2
+            expected, success = c - sum(fd) + gate * (1 - 2 * dy), dy < 0.5
         else:
             expected, success = 2 - sum(fd) + gate * (5 if t.inward else 2) * dy, dy > 0.5
         assert res.reward[0] == pytest.approx(expected, rel=1e-6), q
@@ -258,9 +267,11 @@ def test_door_holds_still_and_resets_when_a_hand_leaves(task: str) -> None:
     qpos = env.state.qpos[0].copy()
     base = t.base_qadr[0]
     assert base is not None
-    qpos[base[0]] += 0.3  # hand 0 pulled 0.3 m back: 5 fingertips each ~0.3 m further away
+    # hand 0 pulled back along x (0.3 m; DoorCloseOutward, reset at fd 3: 0.7 m): 5 fingertips
+    # each that much further away
+    qpos[base[0]] += 0.7 if task == "DoorCloseOutward" else 0.3
     env.set_state([0], qpos)
-    assert t.finger_distances(env.state, t.points(env.state.sensordata))[0, 0] >= 1.5
+    assert t.finger_distances(env.state, t.points(env.state.sensordata))[0, 0] >= t.reset_fd
     _, _, done, info = env.step(np.zeros((2, 52)))
     np.testing.assert_array_equal(done, [True, False])
     assert not info["truncated"][0]
@@ -272,9 +283,12 @@ def _door_script(env: VecEnv, task: str, step: int, tips0: np.ndarray) -> np.nda
     leaf's arc (angle ramped over 120 steps), the base turned with the leaf (at most 0.5 rad)."""
     t = env.task
     assert isinstance(t, DoorTask)
-    q0, q1 = {"DoorOpenOutward": (0.0, 1.4), "DoorOpenInward": (0.0, 1.45), "DoorCloseInward": (OPEN, 0.5)}[
-        task
-    ]
+    q0, q1 = {
+        "DoorOpenOutward": (0.0, 1.4),
+        "DoorOpenInward": (0.0, 1.45),
+        "DoorCloseInward": (OPEN, 0.5),
+        "DoorCloseOutward": (OPEN, 0.5),
+    }[task]
     hold = 70 if task == "DoorOpenInward" else 40  # the pull first hooks the curled fingers behind the bars
     q = q0 + (q1 - q0) * min(1.0, max(0, step - hold) / 120)
     action = np.zeros(52)
@@ -287,6 +301,9 @@ def _door_script(env: VecEnv, task: str, step: int, tips0: np.ndarray) -> np.nda
         if task == "DoorOpenInward":  # tips 0.015 behind the bar's axis, 0.03 beside it on the hinge side
             target = hinge + 0.39 * d + 0.04 * n - 0.015 * n - 0.03 * d
             turn = s * min(q, 0.5)
+        elif task == "DoorCloseOutward":  # push the outer face (the handle's back) 0.3 m from the hinge
+            target = hinge + 0.3 * d + 0.012 * n
+            turn = 0.0
         else:  # push the handle face 0.3-0.34 m from the hinge, 0.012 m into the leaf
             target = hinge + (0.34 if task == "DoorOpenOutward" else 0.3) * d - 0.012 * n
             turn = 0.0
@@ -321,7 +338,7 @@ def test_scripted_motion_solves_the_door_task(task: str) -> None:
     hold, best = rs[-1][0], max(r[1] for r in rs)
     assert best > hold + 1.0, (hold, best)
     q = a(angles)
-    if task == "DoorCloseInward":
+    if task in CLOSING:
         assert np.all(q[-1] < 1.0)
     else:
         assert np.all(q[-1] > 1.1) and np.all(np.diff(q[40:160, 0]) > -1e-3), "the leaves swing open"

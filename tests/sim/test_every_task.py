@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import sim
-from sim.registry import SEEN_TASKS, TASKS, UNSEEN_TASKS
+from sim.registry import OPTIONAL_TASKS, SEEN_TASKS, TASKS, UNSEEN_TASKS
 
 EXPECTED_DIMS = {
     "ShadowHand": (211, 20, 1),
@@ -30,12 +30,16 @@ EXPECTED_DIMS = {
     "Pen": (417, 52, 2),
     "Scissors": (417, 52, 2),
     "BottleCap": (420, 52, 2),
+    "DoorCloseOutward": (417, 52, 2),
+    "SwingCup": (417, 52, 2),
 }
 
-NO_RANDOM_RESET = {"ShadowHand", "Switch"}
+NO_RANDOM_RESET = {"ShadowHand", "Switch", "DoorCloseOutward"}
 """Tasks without a reset that 100 random steps reach: ShadowHand (EL 600, a cube that stays in the
-palm; its fall reset is tested in test_success.py) and Switch (the fork resets it on time-out only,
-after 125 steps; test_articulated_tasks.py checks that)."""
+palm; its fall reset is tested in test_success.py), Switch (the fork resets it on time-out only,
+after 125 steps; test_articulated_tasks.py checks that) and DoorCloseOutward (its reset is at
+``fd ≥ 3``, twice the other doors', which random base targets within its 0.5 m reach seldom carry a
+hand to; test_articulated_tasks.py checks that it fires)."""
 
 N_ENVS = 2
 N_STEPS = 100
@@ -43,7 +47,9 @@ N_STEPS = 100
 
 def test_registry_lists_the_ported_tasks() -> None:
     assert sim.list_tasks() == list(EXPECTED_DIMS)
-    assert set(SEEN_TASKS) | set(UNSEEN_TASKS) == set(TASKS) and not set(SEEN_TASKS) & set(UNSEEN_TASKS)
+    splits = (set(SEEN_TASKS), set(UNSEEN_TASKS), set(OPTIONAL_TASKS))
+    assert set.union(*splits) == set(TASKS) and sum(map(len, splits)) == len(TASKS)
+    assert OPTIONAL_TASKS == ("DoorCloseOutward", "SwingCup") == tuple(sim.OPTIONAL_TASKS)
 
 
 def _run(task: str, seed: int) -> dict[str, np.ndarray]:
