@@ -163,6 +163,12 @@ def _register_defaults() -> None:
     # looking into the open leaves, so that both hands' fingers show beside the posts (level from
     # +x the leaves hide the fingers)
     door_behind = CameraPreset(azimuth=0.0, elevation=-35.0, margin=1.15)
+    # Kettle: the kettle and the bucket stand on a low table (0.4 m) well below the hands: steeper and
+    # wider than the table view, which cuts them off at the bottom edge
+    kettle = CameraPreset(elevation=-50.0, margin=1.25)
+    # ReOrientation: two palm-up hands 1.15 m apart, each with its cube and its goal marker above it;
+    # HandOver's raised oblique view, wider so that the far side of either hand stays in the frame
+    facing_wide = CameraPreset(elevation=-35.0, azimuth_offset=30.0, margin=1.25)
     side = CameraPreset(elevation=-30.0, margin=1.05)
     # a small object lying on the table well below the hands (Pen, Scissors): the side view cuts it
     # off at the bottom edge; steeper and wider keeps it and both hands in the frame
@@ -180,11 +186,10 @@ def _register_defaults() -> None:
             ),
         ),
         (abreast, ("CatchAbreast", "CatchAbreastPen", "TwoCatchAbreast")),
-        (single, ("ShadowHand", "ReOrientation")),
-        (
-            table,
-            ("PushBlock", "BlockStack", "Kettle", "SwingCup"),
-        ),
+        (single, ("ShadowHand",)),
+        (facing_wide, ("ReOrientation",)),
+        (table, ("PushBlock", "BlockStack", "SwingCup")),
+        (kettle, ("Kettle",)),
         (bucket, ("GraspAndPlace", "GraspAndPlaceEgg")),
         (switch, ("Switch",)),
         (side, ("BottleCap",)),

@@ -22,8 +22,9 @@ from sim.tasks.catch import (
 from sim.tasks.free_articulated import BottleCap, Pen, Scissors
 from sim.tasks.grasp_and_place import GraspAndPlace, GraspAndPlaceEgg
 from sim.tasks.hand_over import HandOver
+from sim.tasks.kettle import Kettle
 from sim.tasks.lift_underarm import LiftUnderarm
-from sim.tasks.shadow_hand import ShadowHand
+from sim.tasks.shadow_hand import ReOrientation, ShadowHand
 from sim.tasks.swing_cup import SwingCup
 from sim.tasks.table import BlockStack, PushBlock
 from sim.vec import VecEnv
@@ -54,6 +55,8 @@ TASKS: dict[str, type[Task]] = {
         BottleCap,
         DoorCloseOutward,
         SwingCup,
+        Kettle,
+        ReOrientation,
     )
 }
 
@@ -77,7 +80,7 @@ SEEN_TASKS = (
     "BottleCap",
 )
 UNSEEN_TASKS = ("CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "GraspAndPlaceEgg")
-OPTIONAL_TASKS = ("DoorCloseOutward", "SwingCup")
+OPTIONAL_TASKS = ("DoorCloseOutward", "SwingCup", "Kettle", "ReOrientation")
 """Registered tasks outside the paper's seen and unseen lists (TASKS.md's optional Bi-DexHands tasks):
 `list_tasks` includes them; the reports give them no paper split."""
 

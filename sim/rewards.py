@@ -412,3 +412,67 @@ def swing_cup_success(rot: Array) -> NDArray[np.bool_]:
 def swing_cup_reset(cup_z: Array) -> NDArray[np.bool_]:
     """SwingCup's reset rule: ``cup_z ≤ 0.3``."""
     return cup_z <= SWING_CUP_RESET_Z
+
+
+KETTLE_GATE_FD = 0.7
+"""Kettle: the pouring term counts once both hands' ``fd < 0.7``."""
+
+KETTLE_SUCCESS_DIST = 0.05
+"""Kettle: success when the spout is within 0.05 m of the bucket point."""
+
+KETTLE_RESET_Z = 0.2
+"""Kettle: the episode resets when the bucket point is at z ≤ 0.2 m (the bucket off the table)."""
+
+
+def kettle_reward(fd_r: Array, fd_l: Array, d_spout: Array) -> Array:
+    """Kettle: ``1 + [fd_R < 0.7 ∧ fd_L < 0.7]·(0.5 − 2·‖bucket − spout‖) − fd_R − fd_L``.
+
+    ``fd_R`` is hand 0's fingertip distance to the kettle's handle point, ``fd_L`` hand 1's to the
+    bucket point, ``d_spout = ‖bucket − spout‖`` the spout's distance to the bucket point; the gated
+    term is 0.4 at success (0.05 m) and 0.5 with the spout at the point.
+    """
+    gate = (fd_r < KETTLE_GATE_FD) & (fd_l < KETTLE_GATE_FD)
+    return 1.0 + np.where(gate, 0.5 - 2.0 * d_spout, 0.0) - fd_r - fd_l
+
+
+def kettle_success(d_spout: Array) -> NDArray[np.bool_]:
+    """Kettle: ``‖bucket − spout‖ < 0.05``."""
+    return d_spout < KETTLE_SUCCESS_DIST
+
+
+def kettle_reset(bucket_z: Array) -> NDArray[np.bool_]:
+    """Kettle's reset rule: the bucket point's ``z ≤ 0.2``."""
+    return bucket_z <= KETTLE_RESET_Z
+
+
+RE_ORIENTATION_GOAL_ROT = 0.1
+"""ReOrientation: a cube reaches its goal when ``rot < 0.1`` rad."""
+
+RE_ORIENTATION_BONUS = 500.0
+"""ReOrientation: the goal bonus (the fork's ``reachGoalBonus``)."""
+
+RE_ORIENTATION_RESET_Z = 0.2
+"""ReOrientation: the episode resets when either cube's centre is at z ≤ 0.2 m (dropped)."""
+
+
+def re_orientation_goal_reached(rot1: Array, rot2: Array) -> NDArray[np.bool_]:
+    """ReOrientation: ``rot₁ < 0.1 ∨ rot₂ < 0.1`` (both goals are redrawn; the episode goes on)."""
+    return (np.abs(rot1) < RE_ORIENTATION_GOAL_ROT) | (np.abs(rot2) < RE_ORIENTATION_GOAL_ROT)
+
+
+def re_orientation_reward(d1: Array, rot1: Array, d2: Array, rot2: Array, actions: Array) -> Array:
+    """ReOrientation: ``−10·(d₁ + d₂) + 1/(|rot₁| + 0.1) + 1/(|rot₂| + 0.1) − 0.0002·‖a‖²
+    + 500·[rot₁ < 0.1 ∨ rot₂ < 0.1]``.
+
+    ``d_k`` and ``rot_k`` are cube k's distance and rotation error to its goal; ``actions`` is the
+    whole ``[N, 40]`` action vector (both hands). The bonus is `re_orientation_goal_reached`.
+    """
+    action_penalty = np.sum(np.square(actions), axis=-1)
+    rot_rew = 1.0 / (np.abs(rot1) + 0.1) + 1.0 / (np.abs(rot2) + 0.1)
+    bonus = RE_ORIENTATION_BONUS * re_orientation_goal_reached(rot1, rot2)
+    return -10.0 * (d1 + d2) + rot_rew - 0.0002 * action_penalty + bonus
+
+
+def re_orientation_reset(z1: Array, z2: Array) -> NDArray[np.bool_]:
+    """ReOrientation's reset rule: either cube's ``z ≤ 0.2``."""
+    return (z1 <= RE_ORIENTATION_RESET_Z) | (z2 <= RE_ORIENTATION_RESET_Z)

@@ -22,6 +22,16 @@ Bi-DexHands loads both from SAPIEN PartNet-Mobility meshes (``mjcf/bucket/100454
   points are the bars' centres (`CUP_HANDLE_POINT`). Density 500 as the fork's
   ``object_asset_options`` (0.39 kg). The URDF's prismatic joint (0..0.108 m) is left out: the task
   never reads it.
+- Kettle's kettle (`add_kettle`) is one free body: a solid cylinder (radius 0.07 m, 0.14 m tall) with
+  its frame 0.1 m above its bottom (so that it stands on Kettle's 0.4 m table with its frame at the
+  fork's start height 0.5 m), a visual lid and knob on top, a handle on its local +x (a vertical
+  capsule bar 0.15 m from the axis, held by two standoff boxes, a 0.07 m gap to the wall) and a spout
+  on −x (two capsules: steeply up from the wall, then nearly level out to its tip 0.2 m out and
+  0.07 m up, `KETTLE_SPOUT_BEND`). The task points are
+  Bi-DexHands' handle (frame + 0.15 m along x: the bar's centre) and spout (frame − 0.2 m along x,
+  + 0.07 m along z: the spout's tip), `KETTLE_HANDLE_POINT` and `KETTLE_SPOUT_POINT`. Density 500 as the
+  fork's ``object_asset_options`` (1.15 kg). The mesh's lid (a slide joint 0..0.032 m) is left out: the
+  task never reads it. Kettle's bucket is `add_bucket` with ``free=True``.
 """
 
 from __future__ import annotations
@@ -42,6 +52,10 @@ BUCKET_HEIGHT = 0.10
 BUCKET_POINT_HEIGHT = 0.05
 """Height of the bucket's frame above its bottom (m); its inner floor is at −0.04 in that frame."""
 BUCKET_RGBA = (0.25, 0.45, 0.75, 1.0)
+BUCKET_MOUTH_HEIGHT = BUCKET_HEIGHT - BUCKET_POINT_HEIGHT
+"""Height of the loose bucket's task point (the centre of its opening, at the rim) above its frame (m)."""
+BUCKET_FREE_DENSITY = 500.0
+"""Density of the loose bucket (Kettle; the fork's ``bucket_asset_options``): 0.32 kg."""
 
 POT_RADIUS = 0.1
 POT_HALF_HEIGHT = 0.06
@@ -55,10 +69,24 @@ POT_DENSITY = 1000.0
 POT_RGBA = (0.62, 0.64, 0.68, 1.0)
 
 
-def add_bucket(scene: mujoco.MjSpec, pos: tuple[float, float, float]) -> None:
-    """A static open-top bucket with its frame at ``pos`` (its bottom `BUCKET_POINT_HEIGHT` lower). Its
-    geoms collide with the objects and the hands, like the table."""
+def add_bucket(scene: mujoco.MjSpec, pos: tuple[float, float, float], free: bool = False) -> None:
+    """An open-top bucket with its frame at ``pos`` (its bottom `BUCKET_POINT_HEIGHT` lower). Its
+    geoms collide with the objects and the hands, like the table.
+
+    ``free=False``: welded to the world (GraspAndPlace). ``free=True`` (Kettle): loose, on the free
+    joint ``bucket:joint``, density `BUCKET_FREE_DENSITY`, with the task point ``bucket:point`` at the
+    centre of its opening (`BUCKET_MOUTH_HEIGHT` above its frame; a site with a ``framepos`` sensor of
+    the same name).
+    """
     body = scene.worldbody.add_body(name="bucket", pos=list(pos))
+    extra: dict[str, float] = {}
+    if free:
+        body.add_freejoint(name="bucket:joint")
+        extra["density"] = BUCKET_FREE_DENSITY
+        body.add_site(
+            name="bucket:point", pos=[0.0, 0.0, BUCKET_MOUTH_HEIGHT], size=[0.005, 0.0, 0.0], group=3
+        )
+        add_point_sensor(scene, "bucket:point")
     w, t, h = BUCKET_HALF_WIDTH, BUCKET_WALL, BUCKET_HEIGHT
     mid = 0.5 * h - BUCKET_POINT_HEIGHT  # wall centres: the walls run from the bottom to the rim
     parts = {
@@ -71,7 +99,7 @@ def add_bucket(scene: mujoco.MjSpec, pos: tuple[float, float, float]) -> None:
     for part, (size, at) in parts.items():
         body.add_geom(
             name=f"bucket_{part}", type=BOX, size=list(size), pos=list(at), rgba=list(BUCKET_RGBA),
-            condim=4, contype=1, conaffinity=1, friction=FRICTION,
+            condim=4, contype=1, conaffinity=1, friction=FRICTION, **extra,
         )  # fmt: skip
 
 
@@ -149,3 +177,78 @@ def add_cup(
             )  # fmt: skip
         body.add_site(name=f"{name}:point{k}", pos=point, size=[0.005, 0.0, 0.0], group=3)
         add_point_sensor(scene, f"{name}:point{k}")
+
+
+KETTLE_RADIUS = 0.07
+KETTLE_BOTTOM = -0.1
+KETTLE_TOP = 0.04
+"""The kettle cylinder: radius 0.07 m, from 0.1 m below its frame to 0.04 m above it."""
+KETTLE_HANDLE_POINT = (0.15, 0.0, 0.0)
+"""Bi-DexHands' kettle handle point (frame + 0.15 m along x), the handle bar's centre."""
+KETTLE_SPOUT_POINT = (-0.2, 0.0, 0.07)
+"""Bi-DexHands' spout point (frame − 0.2 m along x, + 0.07 m along z), the spout's tip."""
+KETTLE_SPOUT_ROOT = (-0.06, 0.0, -0.04)
+"""Where the spout's rising capsule leaves the kettle's wall (inside it by 0.01 m)."""
+KETTLE_SPOUT_BEND = (-0.13, 0.0, 0.06)
+"""Where the spout turns from rising steeply (55°) to nearly level (8°) out to its tip, so that a
+bucket's rim passes under its outer part: with the bucket's opening 0.03 m under the tip (success),
+the rim clears the spout by 0.01 m."""
+KETTLE_SPOUT_RADIUS = 0.012
+KETTLE_HANDLE_RADIUS = 0.009
+KETTLE_HANDLE_HALF_LENGTH = 0.045
+KETTLE_STANDOFF_Z = 0.035
+"""The standoffs join the wall to the handle bar 0.035 m above and below the handle point."""
+KETTLE_DENSITY = 500.0
+KETTLE_RGBA = (0.75, 0.76, 0.78, 1.0)
+KETTLE_LID_RGBA = (0.3, 0.3, 0.32, 1.0)
+KETTLE_HANDLE_RGBA = (0.15, 0.15, 0.15, 1.0)
+
+
+def add_kettle(
+    scene: mujoco.MjSpec, name: str, pos: tuple[float, float, float], quat: tuple[float, ...]
+) -> None:
+    """A free kettle ``name`` (free joint ``{name}:joint``) with its frame at ``pos`` / ``quat`` (wxyz),
+    0.1 m above its bottom: the cylinder ``{name}``, the handle ``{name}:handle`` on its local +x and the
+    spout ``{name}:spout`` on −x, task points ``{name}:handle_point`` (the bar's centre) and
+    ``{name}:spout_point`` (the spout's tip), sites with ``framepos`` sensors of the same names."""
+    body = scene.worldbody.add_body(name=name, pos=list(pos), quat=list(quat))
+    body.add_freejoint(name=f"{name}:joint")
+    common = {"condim": 4, "contype": 1, "conaffinity": 1, "friction": FRICTION, "density": KETTLE_DENSITY}
+    visual = {"contype": 0, "conaffinity": 0, "mass": 0.0, "rgba": list(KETTLE_LID_RGBA)}
+    half = 0.5 * (KETTLE_TOP - KETTLE_BOTTOM)
+    body.add_geom(
+        name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[KETTLE_RADIUS, half, 0.0],
+        pos=[0.0, 0.0, KETTLE_BOTTOM + half], rgba=list(KETTLE_RGBA), **common,
+    )  # fmt: skip
+    body.add_geom(
+        name=f"{name}:lid", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[KETTLE_RADIUS - 0.008, 0.002, 0.0],
+        pos=[0.0, 0.0, KETTLE_TOP], **visual,
+    )  # fmt: skip
+    body.add_geom(
+        name=f"{name}:knob", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.012, 0.0, 0.0],
+        pos=[0.0, 0.0, KETTLE_TOP + 0.008], **visual,
+    )  # fmt: skip
+    hx, _, hz = KETTLE_HANDLE_POINT
+    body.add_geom(
+        name=f"{name}:handle", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[KETTLE_HANDLE_RADIUS, KETTLE_HANDLE_HALF_LENGTH, 0.0], pos=[hx, 0.0, hz],
+        rgba=list(KETTLE_HANDLE_RGBA), **common,
+    )  # fmt: skip
+    stand = 0.5 * (hx - KETTLE_RADIUS)  # half the distance from the wall to the bar's axis
+    for j, zsign in enumerate((1.0, -1.0)):
+        body.add_geom(
+            name=f"{name}:standoff{j}", type=BOX, size=[stand, 0.007, 0.007],
+            pos=[KETTLE_RADIUS + stand, 0.0, hz + zsign * KETTLE_STANDOFF_Z], rgba=list(KETTLE_HANDLE_RGBA),
+            **common,
+        )  # fmt: skip
+    for part, (start, end) in (
+        ("spout_rise", (KETTLE_SPOUT_ROOT, KETTLE_SPOUT_BEND)),
+        ("spout", (KETTLE_SPOUT_BEND, KETTLE_SPOUT_POINT)),
+    ):
+        body.add_geom(
+            name=f"{name}:{part}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[KETTLE_SPOUT_RADIUS, 0.0, 0.0],
+            fromto=[*start, *end], rgba=list(KETTLE_RGBA), **common,
+        )  # fmt: skip
+    for point, at in (("handle_point", KETTLE_HANDLE_POINT), ("spout_point", KETTLE_SPOUT_POINT)):
+        body.add_site(name=f"{name}:{point}", pos=list(at), size=[0.005, 0.0, 0.0], group=3)
+        add_point_sensor(scene, f"{name}:{point}")

@@ -33,6 +33,7 @@ TASK_NAMES = (
     "TwoCatchUnderarm", "CatchUnderarmPen", "CatchAbreastPen", "TwoCatchAbreast", "PushBlock", "BlockStack",
     "GraspAndPlace", "GraspAndPlaceEgg", "LiftUnderarm", "Switch", "DoorOpenOutward",
     "DoorOpenInward", "DoorCloseInward", "Pen", "Scissors", "BottleCap", "DoorCloseOutward", "SwingCup",
+    "Kettle", "ReOrientation",
 )  # fmt: skip
 """The tasks an iteration can train: ``sim.list_tasks()``, listed here because the API process
 never imports sim (``tests/server/test_iterations.py`` checks that the two agree)."""

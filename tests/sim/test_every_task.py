@@ -32,14 +32,19 @@ EXPECTED_DIMS = {
     "BottleCap": (420, 52, 2),
     "DoorCloseOutward": (417, 52, 2),
     "SwingCup": (417, 52, 2),
+    "Kettle": (417, 52, 2),
+    "ReOrientation": (422, 40, 2),
 }
 
-NO_RANDOM_RESET = {"ShadowHand", "Switch", "DoorCloseOutward"}
-"""Tasks without a reset that 100 random steps reach: ShadowHand (EL 600, a cube that stays in the
-palm; its fall reset is tested in test_success.py), Switch (the fork resets it on time-out only,
-after 125 steps; test_articulated_tasks.py checks that) and DoorCloseOutward (its reset is at
-``fd ≥ 3``, twice the other doors', which random base targets within its 0.5 m reach seldom carry a
-hand to; test_articulated_tasks.py checks that it fires)."""
+NO_RANDOM_RESET = {"ShadowHand", "Switch", "DoorCloseOutward", "ReOrientation", "Kettle"}
+"""Tasks without a reset that 100 random steps reach for sure: ShadowHand and ReOrientation (EL 600,
+cubes that stay in the palms; their fall resets are tested in test_success.py and
+test_re_orientation_task.py), Switch (the fork resets it on time-out only, after 125 steps;
+test_articulated_tasks.py checks that), DoorCloseOutward (its reset is at ``fd ≥ 3``, twice the
+other doors', which random base targets within its 0.5 m reach seldom carry a hand to;
+test_articulated_tasks.py checks that it fires) and Kettle (its only reset is the bucket knocked off
+the table, which one seed's random steps happen to do once: a chaotic event that other floating
+point would move; test_kettle_task.py checks the reset with the bucket placed off the table)."""
 
 N_ENVS = 2
 N_STEPS = 100
@@ -49,7 +54,11 @@ def test_registry_lists_the_ported_tasks() -> None:
     assert sim.list_tasks() == list(EXPECTED_DIMS)
     splits = (set(SEEN_TASKS), set(UNSEEN_TASKS), set(OPTIONAL_TASKS))
     assert set.union(*splits) == set(TASKS) and sum(map(len, splits)) == len(TASKS)
-    assert OPTIONAL_TASKS == ("DoorCloseOutward", "SwingCup") == tuple(sim.OPTIONAL_TASKS)
+    assert (
+        OPTIONAL_TASKS
+        == ("DoorCloseOutward", "SwingCup", "Kettle", "ReOrientation")
+        == tuple(sim.OPTIONAL_TASKS)
+    )
 
 
 def _run(task: str, seed: int) -> dict[str, np.ndarray]:
