@@ -36,15 +36,16 @@ EXPECTED_DIMS = {
     "ReOrientation": (422, 40, 2),
 }
 
-NO_RANDOM_RESET = {"ShadowHand", "Switch", "DoorCloseOutward", "ReOrientation", "Kettle"}
+NO_RANDOM_RESET = {"ShadowHand", "Switch", "DoorCloseOutward", "ReOrientation", "Kettle", "SwingCup"}
 """Tasks without a reset that 100 random steps reach for sure: ShadowHand and ReOrientation (EL 600,
 cubes that stay in the palms; their fall resets are tested in test_success.py and
 test_re_orientation_task.py), Switch (the fork resets it on time-out only, after 125 steps;
 test_articulated_tasks.py checks that), DoorCloseOutward (its reset is at ``fd ≥ 3``, twice the
 other doors', which random base targets within its 0.5 m reach seldom carry a hand to;
-test_articulated_tasks.py checks that it fires) and Kettle (its only reset is the bucket knocked off
-the table, which one seed's random steps happen to do once: a chaotic event that other floating
-point would move; test_kettle_task.py checks the reset with the bucket placed off the table)."""
+test_articulated_tasks.py checks that it fires), Kettle and SwingCup (their only reset is the
+bucket or the cup knocked off the table, which random steps do in 3 of 8 seeds within 100 steps,
+after 42-96 steps: a chaotic event that other floating point would move; test_kettle_task.py and
+test_swing_cup_task.py check the reset with the object placed off the table)."""
 
 N_ENVS = 2
 N_STEPS = 100
