@@ -116,7 +116,8 @@ class Settings(BaseSettings):
     """How long a repeat pair waits before it can be served."""
 
     media_url_seconds: int = Field(default=2 * 60 * 60, ge=60)
-    """Lifetime of a signed media URL."""
+    """Lifetime of a signed media URL, at least; its expiry is rounded up to a step of a quarter of
+    this, at most 5 minutes (``server.security.sign_media_path``)."""
 
     max_upload_mb: int = Field(default=512, ge=1)
     """Largest trajectory upload (arrays plus video) accepted."""

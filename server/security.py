@@ -71,9 +71,20 @@ def _media_signature(path: str, expires: int, secret: str) -> str:
     return hmac.new(secret.encode(), message, hashlib.sha256).hexdigest()[:32]
 
 
+def media_expiry_step(seconds: int) -> int:
+    """The step the expiry time of a media URL is rounded up to: a quarter of its lifetime, at most
+    300 s, so that a URL lives between ``seconds`` and ``1.25 * seconds``."""
+    return max(1, min(300, seconds // 4))
+
+
 def sign_media_path(path: str, secret: str, seconds: int) -> str:
-    """A ``/media/...`` URL that works without cookies (a <video> tag, a teacher) until it expires."""
-    expires = int(time.time()) + seconds
+    """A ``/media/...`` URL that works without cookies (a <video> tag, a teacher) until it expires.
+
+    The expiry is rounded up to :func:`media_expiry_step`, so the same file signed again within one
+    step (a leased pair served once more, a reloaded page) has the same URL and the browser's cache
+    answers instead of a second download."""
+    step = media_expiry_step(seconds)
+    expires = -(-(int(time.time()) + seconds) // step) * step
     return f"/media/{path}?expires={expires}&sig={_media_signature(path, expires, secret)}"
 
 

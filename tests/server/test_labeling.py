@@ -38,7 +38,9 @@ def test_same_pair_again_until_answered_then_never_again(client, make_user, make
     labeler = make_user("labeler")
     first = client.get("/api/v1/pairs/next", headers=labeler.headers).json()
     again = client.get("/api/v1/pairs/next", headers=labeler.headers).json()
-    assert again["pair_id"] == first["pair_id"] and again["left"] == first["left"]
+    assert again["pair_id"] == first["pair_id"]
+    for side in ("left", "right"):  # the same trajectories on the same sides (URLs: test_media_urls.py)
+        assert again[side]["trajectory_id"] == first[side]["trajectory_id"]
     assert label(client, labeler, first["pair_id"]).status_code == 201
     second = client.get("/api/v1/pairs/next", headers=labeler.headers).json()
     assert second["pair_id"] != first["pair_id"]

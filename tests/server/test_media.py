@@ -34,3 +34,29 @@ def test_tampered_missing_or_escaping_media_paths_are_refused(client, admin, upl
         "/media/trajectories/%00/video.mp4",
     ):
         assert client.get(escape, headers=admin.headers).status_code == 404
+
+
+def test_a_media_url_is_the_same_within_its_expiry_step_and_lives_at_least_its_lifetime(monkeypatch):
+    from urllib.parse import parse_qs, urlsplit
+
+    from server.security import media_expiry_step, sign_media_path, verify_media_signature
+
+    assert [media_expiry_step(s) for s in (60, 7200, 100_000)] == [15, 300, 300]
+    now = [1_000_000_000.5]
+    monkeypatch.setattr("server.security.time.time", lambda: now[0])
+
+    def expiry(url: str) -> tuple[int, str]:
+        query = parse_qs(urlsplit(url).query)
+        return int(query["expires"][0]), query["sig"][0]
+
+    first = sign_media_path("trajectories/1/video.mp4", "s" * 32, 7200)
+    now[0] += 100  # a second serve of the same lease, a reload
+    assert sign_media_path("trajectories/1/video.mp4", "s" * 32, 7200) == first
+    expires, sig = expiry(first)
+    assert expires % 300 == 0 and 7200 <= expires - 1_000_000_000.5 < 7200 + 300
+    assert verify_media_signature("trajectories/1/video.mp4", expires, sig, "s" * 32)
+    now[0] += 300  # the next step: a new URL, the old one still valid until its own expiry
+    assert expiry(sign_media_path("trajectories/1/video.mp4", "s" * 32, 7200))[0] == expires + 300
+    assert verify_media_signature("trajectories/1/video.mp4", expires, sig, "s" * 32)
+    now[0] = expires + 1
+    assert not verify_media_signature("trajectories/1/video.mp4", expires, sig, "s" * 32)
