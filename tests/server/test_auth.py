@@ -115,10 +115,16 @@ def test_an_unknown_name_costs_the_same_argon2_check_as_a_wrong_password(client,
     assert 0.5 < statistics.median(unknown) / statistics.median(known) < 2.0
 
 
-def test_ten_wrong_passwords_lock_the_name_with_429_and_retry_after(client, make_user, app):
-    import time
+def test_ten_wrong_passwords_lock_the_name_with_429_and_retry_after(client, make_user, app, monkeypatch):
+    from datetime import timedelta
 
-    app.state.settings.login_lockout_seconds = 2
+    from server.db.base import utcnow
+
+    # The limiter's clock stands still until the test moves it: on a loaded machine eleven argon2
+    # checks can outlast a short real lockout.
+    clock = [utcnow()]
+    monkeypatch.setattr("server.services.users.utcnow", lambda: clock[0])
+    app.state.settings.login_lockout_seconds = 60
     account = make_user("labeler", username="target")
     other = make_user("labeler", username="bystander")
 
@@ -127,7 +133,7 @@ def test_ten_wrong_passwords_lock_the_name_with_429_and_retry_after(client, make
 
     assert [attempt("target", f"wrong-{i}").status_code for i in range(10)] == [401] * 10
     locked = attempt("target", account.password)  # the right password too, while locked
-    assert locked.status_code == 429 and 1 <= int(locked.headers["Retry-After"]) <= 2
+    assert locked.status_code == 429 and int(locked.headers["Retry-After"]) == 60
     assert "too many failed logins" in locked.json()["detail"]
     assert attempt("bystander", other.password).status_code == 200  # other names are not affected
     admin = make_user("admin")
@@ -140,7 +146,9 @@ def test_ten_wrong_passwords_lock_the_name_with_429_and_retry_after(client, make
         "/login", data={"username": "target", "password": account.password}, follow_redirects=False
     )
     assert page.status_code == 429 and "Too many failed logins" in page.text
-    time.sleep(2.1)
+    clock[0] += timedelta(seconds=59)
+    assert attempt("target", account.password).headers["Retry-After"] == "1"
+    clock[0] += timedelta(seconds=1.5)
     assert attempt("target", account.password).status_code == 200  # the lockout ends
 
 
