@@ -31,10 +31,10 @@ def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> di
 
     The originals' ``variant`` (Alg. 1's diversity or entropy term) is not passed on: a fine-tune
     optimises the fine-tuning reward alone (eq. 3) unless ``finetune_ppo`` names a variant. With
-    it passed on, each fine-tune after the first of a set also pushes away from its siblings: at
-    lr 1e-4 a task-only fine-tune from a 0.84 HandOver checkpoint ended at 0.03 with the term, and
-    one from the same checkpoint and settings without it at 0.79 (one seed each, not the same seed;
-    docs/experiments/2026-12-22-study-finetune-lr-1e-4-adam)."""
+    it passed on, each fine-tune after the first of a set also pushes away from its siblings: in
+    the lr 1e-4 study (the same originals and seeds both times) the second original's fine-tunes
+    kept 0.73 (Policy+RM) and 0.39 (task-only) without the term and 0.33 and 0.03 with it
+    (docs/experiments/2026-12-22-study-finetune-lr-1e-4-no-diversity)."""
     base = {key: value for key, value in ppo.items() if key != "variant"}
     if any(key in finetune_ppo for key in BUDGET_KEYS):
         for key in BUDGET_KEYS:
