@@ -65,6 +65,7 @@ class PPOOverrides(_Overrides):
     lr_min: Annotated[float, Field(gt=0, le=1)] | None = None
     lr_max: Annotated[float, Field(gt=0, le=1)] | None = None
     init_optimizer: StrictBool | None = None
+    noise_std_from_start: StrictBool | None = None
     actor_hidden: Hidden | None = None
     critic_hidden: Hidden | None = None
     init_noise_std: Annotated[float, Field(gt=0, le=10)] | None = None

@@ -235,6 +235,36 @@ def test_init_optimizer_continues_the_starting_checkpoints_adam_moments(tmp_path
     assert not torch.allclose(fresh_moment, taken_moment)
 
 
+def test_noise_std_from_start_holds_the_start_checkpoints_std_through_a_resume(
+    tmp_path: Path, toy_factory
+) -> None:  # type: ignore[no-untyped-def]
+    from worker.training.ppo.losses import scheduled_log_std
+
+    # A start taken in the middle of its schedule (std 0.8 -> 0.1 over 8 iterations, saved at 4).
+    schedule = {"init_noise_std": 0.8, "final_noise_std": 0.1}
+    first = train_policy(
+        tiny(total_iterations=8, checkpoint_every=4, **schedule), tmp_path / "a", env_factory=toy_factory
+    )
+    start = first.checkpoints[0]
+    mid_std = float(np.exp(scheduled_log_std(0.8, 0.1, 4, 8)))
+    assert [round(m["action_std"], 6) for m in first.metrics][3] == round(mid_std, 6)
+
+    def fine_tune(run: str, total: int, **overrides: Any) -> list[float]:
+        rows: list[dict[str, Any]] = []
+        train_policy(
+            tiny(total_iterations=total, checkpoint_every=2, init_noise_std=0.1, final_noise_std=0.1, **overrides),
+            tmp_path / run, env_factory=toy_factory, init_from=start, on_metrics=rows.append,
+        )  # fmt: skip
+        return [m["action_std"] for m in rows]
+
+    assert fine_tune("fixed", 4) == pytest.approx([0.1] * 4)  # the config's std: a 0.46 -> 0.1 jump
+    assert fine_tune("held", 4, noise_std_from_start=True) == pytest.approx([mid_std] * 4)
+    # Resumed (here: extended to 6 iterations), it holds the same std, not the config's 0.1.
+    assert fine_tune("held", 6, noise_std_from_start=True) == pytest.approx([mid_std] * 2)
+    with pytest.raises(ValueError, match="noise_std_from_start needs a start checkpoint"):
+        train_policy(tiny(noise_std_from_start=True), tmp_path / "scratch", env_factory=toy_factory)
+
+
 def test_adaptive_lr_stays_in_bounds_and_kl_is_reported(tmp_path: Path, toy_factory) -> None:  # type: ignore[no-untyped-def]
     res = train_policy(tiny(total_iterations=8), tmp_path, env_factory=toy_factory)
     lrs = [m["lr"] for m in res.metrics]

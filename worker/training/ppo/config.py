@@ -99,7 +99,14 @@ class PPOConfig:
     log-linearly from `init_noise_std` at the first iteration to this at the last
     (`losses.scheduled_log_std`), so that the mean action, which evaluation and trajectory
     collection use, ends as the policy PPO trained. A fine-tune from a checkpoint with a schedule
-    restarts it at `init_noise_std`."""
+    restarts it at `init_noise_std` (unless `noise_std_from_start`)."""
+    noise_std_from_start: bool = False
+    """With a start checkpoint (`init_from`: a fine-tune's parent, a pretrained original): hold the
+    action std at the start's own for the whole run (the std its last iteration used, its saved
+    log-std), in place of `init_noise_std` and `final_noise_std`. A checkpoint collected in the
+    middle of its schedule was trained at a larger std than the schedule's end: at lr 1e-4, one at
+    std 0.32 fine-tuned at 0.1 fell from 0.73 to 0.13, held at 0.32 it kept 0.76
+    (docs/experiments/2026-12-22-study-finetune-lr-1e-4-no-diversity). Refused without a start."""
 
     # --- observations ---
     obs_clip: float = 5.0

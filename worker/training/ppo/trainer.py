@@ -149,14 +149,25 @@ def train_policy(
 
     agent = agent_from_config(cfg, env.obs_dim, env.act_dim)
     start: Checkpoint | None = None
+    # (init, final) action std of the schedule; final None: the std is learned.
+    noise_std: tuple[float, float | None] = (cfg.init_noise_std, cfg.final_noise_std)
     if saved is not None:
         agent.load_state_dict(saved.agent.state_dict())
+        if "noise_std" in saved.state:  # held at its start's (noise_std_from_start)
+            noise_std = (float(saved.state["noise_std"][0]), float(saved.state["noise_std"][1]))
     elif init_from is not None:
         start = load_checkpoint(init_from, with_optimizer=cfg.init_optimizer)
         mismatch = start_mismatch(start.config, cfg)
         if mismatch is not None:
             raise ValueError(f"cannot start from {init_from}: {mismatch}")
         agent.load_state_dict(start.agent.state_dict())
+        if cfg.noise_std_from_start:
+            held = float(start.agent.log_std.detach().exp().mean())
+            noise_std = (held, held)
+    elif cfg.noise_std_from_start:
+        raise ValueError(
+            "noise_std_from_start needs a start checkpoint (init_from); this run starts from scratch"
+        )
     agent.to(dev)
     optimizer = torch.optim.Adam(agent.parameters(), lr=lr, fused=True)  # fused: ~3x faster step on CPU
     if start is not None and cfg.init_optimizer:
@@ -188,12 +199,10 @@ def train_policy(
             lr = annealed_learning_rate(cfg.learning_rate, iteration, cfg.total_iterations)
             for group in optimizer.param_groups:
                 group["lr"] = lr
-        if cfg.final_noise_std is not None:
+        if noise_std[1] is not None:
             with torch.no_grad():
                 agent.log_std.fill_(
-                    scheduled_log_std(
-                        cfg.init_noise_std, cfg.final_noise_std, iteration, cfg.total_iterations
-                    )
+                    scheduled_log_std(noise_std[0], noise_std[1], iteration, cfg.total_iterations)
                 )
         episodes_finished = 0
         reward_terms: dict[str, list[float]] = {}
@@ -287,7 +296,7 @@ def train_policy(
 
                 optimizer.zero_grad()
                 loss.backward()
-                if cfg.final_noise_std is not None:
+                if noise_std[1] is not None:
                     agent.log_std.grad = None  # the schedule sets it; Adam skips a parameter without grad
                 torch.nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
                 optimizer.step()
@@ -335,7 +344,11 @@ def train_policy(
                 "torch_rng": torch.get_rng_state(),
                 "minibatch_rng": mb_gen.get_state(),
             }
-            state = {"global_step": global_step, "lr": lr, "variant": cfg.variant, "n_finished": len(frozen)}
+            state: dict[str, Any] = {
+                "global_step": global_step, "lr": lr, "variant": cfg.variant, "n_finished": len(frozen)
+            }  # fmt: skip
+            if cfg.noise_std_from_start:
+                state["noise_std"] = list(noise_std)  # a resumed run holds the same std
             path = save_checkpoint(run_dir, iteration, agent, cfg, state, optim_state)
             result.checkpoints.append(path)
             evaluation = None
