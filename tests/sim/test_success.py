@@ -19,8 +19,13 @@ from sim.vec import VecEnv
 # in test_grasp_lift_tasks.py, and the articulated tasks' (sim.tasks.articulated, TableTask
 # subclasses with no free object and no goal: their hinges move) in test_articulated_tasks.py, and
 # Pen's and Scissors' (their loose objects have no goal either: a slide or hinge opens) in
-# test_pen_scissors_tasks.py.
-CATCH_TASKS = [t for t in TASKS if t != "ShadowHand" and not issubclass(TASKS[t], (TableTask, LiftUnderarm))]
+# test_pen_scissors_tasks.py. ShadowHand's is below; ReOrientation's (a goal reached redraws both
+# goals and the episode goes on) in test_re_orientation_task.py.
+CATCH_TASKS = [
+    t
+    for t in TASKS
+    if t not in ("ShadowHand", "ReOrientation") and not issubclass(TASKS[t], (TableTask, LiftUnderarm))
+]
 
 
 def _at_goal(env: VecEnv) -> np.ndarray:
