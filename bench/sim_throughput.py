@@ -8,8 +8,13 @@ For HandOver and CatchUnderarm at N = 64 under uniform random actions:
 The two are timed step by step, back to back in alternating order (`time_paired`), since the
 machine is shared and its load changes by the second.
 
-Usage: ``python bench/sim_throughput.py [--num-envs 64] [--steps 200] [--repeats 3] [--threads N]``.
-The last line is one JSON object ``{"metric", "value", "baseline", "ratio", "unit"}``.
+With ``--backend warp [--device cuda] --num-envs 1024,4096``: `sim.make(..., backend="warp")` on
+HandOver at each size against the C backend's `sim.make` at the same size, both whole env steps
+under the same random actions, after a warm-up that builds Warp's kernels (minutes when cold).
+
+Usage: ``python bench/sim_throughput.py [--num-envs 64] [--steps 200] [--repeats 3] [--threads N]
+[--backend mujoco|warp] [--device D]``. The last line is one JSON object ``{"metric", "value",
+"baseline", "ratio", "unit"}`` (for warp: at the largest size).
 """
 
 from __future__ import annotations
@@ -67,14 +72,66 @@ def time_paired(env: VecEnv, actions: np.ndarray, nthread: int, seed: int) -> tu
     return env_t, base_t
 
 
+def env_steps_per_s(env: VecEnv, actions: np.ndarray) -> float:
+    """Whole env steps per second over ``actions [steps, N, act_dim]``, after one untimed step."""
+    env.step(actions[0])
+    started = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    return actions.shape[0] * env.num_envs / (time.perf_counter() - started)
+
+
+def warp_main(sizes: list[int], steps: int, threads: int, device: str) -> None:
+    """The Warp backend against the C backend on HandOver, at each size; JSON at the largest."""
+    rates: dict[int, tuple[float, float]] = {}
+    for n in sizes:
+        warp_env = sim.make("HandOver", num_envs=n, seed=0, backend="warp", device=device)
+        c_env = sim.make("HandOver", num_envs=n, seed=0, nthread=threads)
+        actions = np.random.default_rng(0).uniform(-1.0, 1.0, (steps, n, c_env.act_dim))
+        started = time.perf_counter()
+        warp_env.step(actions[0])
+        warm_up = time.perf_counter() - started
+        rates[n] = (env_steps_per_s(warp_env, actions), env_steps_per_s(c_env, actions))
+        warp_env.close()
+        c_env.close()
+        print(
+            f"HandOver: N={n} warp on {device} {rates[n][0]:,.0f} env steps/s (first step {warm_up:.1f} s), "
+            f"C backend with {threads} threads {rates[n][1]:,.0f} env steps/s, ratio {rates[n][0] / rates[n][1]:.2f}"
+        )
+    n = max(sizes)
+    value, baseline = rates[n]
+    print(
+        json.dumps(
+            {
+                "metric": f"sim_env_steps_per_s_warp_{device}_N{n}_HandOver",
+                "value": round(value, 1),
+                "baseline": round(baseline, 1),
+                "ratio": round(value / baseline, 3),
+                "unit": "env_steps/s",
+            }
+        )
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    parser.add_argument("--num-envs", type=int, default=64)
+    parser.add_argument("--num-envs", default="64", help="one size, or several comma-separated (warp)")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=default_threads())
+    parser.add_argument("--backend", choices=("mujoco", "warp"), default="mujoco")
+    parser.add_argument("--device", default="cuda", help="the Warp device for --backend warp")
     args = parser.parse_args()
-    n, steps = args.num_envs, args.steps
+    try:
+        sizes = [int(size) for size in args.num_envs.split(",")]
+    except ValueError:
+        parser.error(f"--num-envs: sizes are comma-separated integers, got {args.num_envs!r}")
+    if args.backend == "warp":
+        warp_main(sizes, args.steps, args.threads, args.device)
+        return
+    if len(sizes) != 1:
+        parser.error("--num-envs takes one size for the C backend's comparison with mujoco.rollout")
+    n, steps = sizes[0], args.steps
     total_env_t = total_base_t = 0.0
     for name in TASKS:
         env = sim.make(name, num_envs=n, seed=0, nthread=args.threads)

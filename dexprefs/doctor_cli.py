@@ -1,7 +1,8 @@
 """``dexprefs doctor``: what this machine gives DexPrefs, each part checked by using it.
 
 Versions (Python, DexPrefs, torch, MuJoCo; JAX, MJX and MuJoCo Warp when installed), compute (CPU
-cores, CUDA devices, JAX devices), the simulator (one HandOver env stepped), headless rendering (each
+cores, CUDA devices, JAX devices), the simulator (one HandOver env stepped; with the gpu extra, its
+model also put on a MuJoCo Warp device), headless rendering (each
 OpenGL backend renders a frame), video encoding (an H.264 clip written), and the services of the
 current settings (the database and its schema, the broker, the result backend, the artifact
 folder). A check that the loop cannot run without is *required*; the command exits 1 when one of
@@ -125,6 +126,26 @@ def _simulator() -> tuple[bool, str]:
     return finite, detail if finite else f"{detail}, but NaN in the observations or reward"
 
 
+def _warp_simulator() -> tuple[bool, str]:
+    """HandOver's model put on the best Warp device, without stepping (a cold kernel build takes minutes)."""
+    if _version("mujoco-warp") is None:
+        return (
+            False,
+            "mujoco-warp is not installed: sim.make(..., backend='warp') needs pip install -e '.[gpu]'",
+        )
+    import warp
+
+    import sim
+    from sim.warp_physics import WarpPhysics
+
+    warp.config.log_level = warp.LOG_WARNING
+    devices = [str(d) for d in warp.get_devices()]
+    device = "cuda" if warp.is_cuda_available() else "cpu"
+    WarpPhysics(sim.build_model("HandOver"), 1, 2, device=device)
+    use = "" if device == "cuda" else " (Warp's CPU device: for tests, slower than the C backend)"
+    return True, f"backend warp: HandOver's model on {device}{use}; Warp devices {', '.join(devices)}"
+
+
 def render_checks() -> list[Check]:
     """Each headless OpenGL backend renders a frame in its own process; one working is enough."""
     from sim import gl
@@ -224,6 +245,7 @@ def diagnose(settings: Settings) -> list[Check]:
         _guarded("compute", True, _torch_devices),
         _guarded("jax devices", False, _jax_devices),
         _guarded("simulator", True, _simulator),
+        _guarded("simulator warp", False, _warp_simulator),
         *render_checks(),
         _guarded("video", True, _video),
         *service_checks(settings),

@@ -107,10 +107,32 @@ def build_model(task: str) -> mujoco.MjModel:
 
 
 def make(
-    task: str, num_envs: int = 1, seed: int = 0, *, nthread: int | None = None, autoreset: bool = True
+    task: str,
+    num_envs: int = 1,
+    seed: int = 0,
+    *,
+    nthread: int | None = None,
+    autoreset: bool = True,
+    backend: str = "mujoco",
+    device: str | None = None,
+    warp_buffers: dict[str, int] | None = None,
 ) -> VecEnv:
-    """``num_envs`` environments of ``task`` stepped in parallel threads, deterministic under ``seed``."""
-    return VecEnv(get_task(task), num_envs=num_envs, seed=seed, nthread=nthread, autoreset=autoreset)
+    """``num_envs`` environments of ``task``, deterministic under ``seed``.
+
+    ``backend="mujoco"`` (the default) steps them with the C library in ``nthread`` threads;
+    ``backend="warp"`` with MuJoCo Warp on ``device`` (``"cpu"``, ``"cuda"``, ``"cuda:N"``), with
+    per-world buffers ``warp_buffers={"njmax": ..., "nconmax": ...}`` (`sim.warp_physics`).
+    """
+    return VecEnv(
+        get_task(task),
+        num_envs=num_envs,
+        seed=seed,
+        nthread=nthread,
+        autoreset=autoreset,
+        backend=backend,
+        device=device,
+        warp_buffers=warp_buffers,
+    )
 
 
 def gym_id(task: str) -> str:

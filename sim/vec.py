@@ -3,9 +3,10 @@
 The batch lives in one array of MuJoCo full-physics states ``[N, nstate]`` (time, qpos, qvel, act,
 ...). A control step is one `mujoco.rollout.Rollout` call of ``substeps`` physics steps with the
 same controls, on the persistent thread pool; the GIL is released for the whole batch, so nothing
-per environment runs in Python. Observations, rewards and resets are then computed on the whole
-batch with numpy (`sim.tasks.base`). This layout (state array in, state array out) is also what a
-GPU backend (MJX / MuJoCo Warp) would expose.
+per environment runs in Python (`RolloutPhysics`, the default and the reference). With
+``backend="warp"`` the same states are stepped by MuJoCo Warp's kernels on a Warp device instead
+(`sim.warp_physics`). Observations, rewards and resets are then computed on the whole batch with
+numpy (`sim.tasks.base`), the same code for both backends.
 
 Sensor timing: a sensor read out of `mj_step` is evaluated at the start of that physics step, so
 the frame sensors in observations (fingertip poses and velocities, hand root pose, palm point) and
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import mujoco.rollout
@@ -31,6 +32,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.tasks.base import BatchState, Task
+
+if TYPE_CHECKING:
+    from sim.warp_physics import WarpPhysics
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CTRL = int(mujoco.mjtState.mjSTATE_CTRL.value)
@@ -44,6 +48,58 @@ def default_threads() -> int:
 
 def _rows(st: BatchState, idx: NDArray[np.int64]) -> BatchState:
     return BatchState(**{f.name: getattr(st, f.name)[idx] for f in fields(BatchState)})
+
+
+class RolloutPhysics:
+    """The C backend: ``mujoco.rollout`` advancing every environment's full-physics state.
+
+    `advance(states [N, nstate], ctrl [N, nu], dirty [N])` runs ``substeps`` physics steps of
+    every row of ``states`` under ``ctrl`` on the persistent thread pool, overwrites ``states``
+    with the states reached and returns ``(sensordata [N, nsensordata], unstable [N] bool)``:
+    the last substep's sensors, and the rows MuJoCo reset to ``qpos0`` inside ``mj_step`` because
+    they diverged. ``dirty`` is not needed: every call starts from ``states`` as they are.
+    """
+
+    def __init__(self, model: mujoco.MjModel, num_envs: int, substeps: int, nthread: int) -> None:
+        self.model, self.substeps, self.nthread = model, substeps, nthread
+        # nthread=0 runs the rollout in the calling thread (still without the GIL).
+        self._rollout: mujoco.rollout.Rollout | None = mujoco.rollout.Rollout(
+            nthread=nthread if nthread > 1 else 0
+        )
+        self._rdatas = [mujoco.MjData(model) for _ in range(nthread)]
+        self._models = [model] * num_envs
+        nstate = mujoco.mj_stateSize(model, _FULL)
+        self._out_state = np.zeros((num_envs, substeps, nstate))
+        self._out_sens = np.zeros((num_envs, substeps, model.nsensordata))
+        self._control = np.zeros((num_envs, substeps, model.nu))
+
+    def advance(
+        self, states: NDArray[np.float64], ctrl: NDArray[np.float64], dirty: NDArray[np.bool_]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        if self._rollout is None:
+            raise RuntimeError("the environment is closed")
+        self._control[:] = ctrl[:, None, :]
+        t_expected = states[:, 0] + (self.substeps - 0.5) * self.model.opt.timestep
+        self._rollout.rollout(
+            self._models,
+            self._rdatas,
+            states,
+            self._control,
+            control_spec=_CTRL,
+            skip_checks=True,
+            nstep=self.substeps,
+            state=self._out_state,
+            sensordata=self._out_sens,
+        )
+        states[:] = self._out_state[:, -1]
+        # MuJoCo resets a diverging simulation to qpos0 and time 0 inside mj_step: catch that here.
+        return self._out_sens[:, -1], states[:, 0] < t_expected
+
+    def close(self) -> None:
+        """Stop the stepping threads."""
+        if self._rollout is not None:
+            self._rollout.close()
+            self._rollout = None
 
 
 class VecEnv:
@@ -68,6 +124,9 @@ class VecEnv:
         *,
         nthread: int | None = None,
         autoreset: bool = True,
+        backend: str = "mujoco",
+        device: str | None = None,
+        warp_buffers: dict[str, int] | None = None,
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
@@ -83,22 +142,24 @@ class VecEnv:
         m, n = self.model, num_envs
         self._substeps = task.config.substeps
         self._timeout = task.episode_length - task.config.timeout_margin
-        n_thread = max(1, min(nthread or default_threads(), num_envs))
-        self.nthread = n_thread
-        # nthread=0 runs the rollout in the calling thread (still without the GIL).
-        self._rollout: mujoco.rollout.Rollout | None = mujoco.rollout.Rollout(
-            nthread=n_thread if n_thread > 1 else 0
-        )
-        self._rdatas = [mujoco.MjData(m) for _ in range(n_thread)]
-        self._models = [m] * n
-        self._scratch = mujoco.MjData(m)
-        nstate = mujoco.mj_stateSize(m, _FULL)
+        self._states = np.zeros((n, mujoco.mj_stateSize(m, _FULL)))
         self._qpos_cols = slice(1, 1 + m.nq)  # full-physics state: time, qpos, qvel, act, ...
         self._qvel_cols = slice(1 + m.nq, 1 + m.nq + m.nv)
-        self._states = np.zeros((n, nstate))
-        self._out_state = np.zeros((n, self._substeps, nstate))
-        self._out_sens = np.zeros((n, self._substeps, m.nsensordata))
-        self._control = np.zeros((n, self._substeps, m.nu))
+        # Rows set on the host (resets, new goals, set_state) since the last step.
+        self._dirty = np.ones(n, dtype=bool)
+        self._scratch = mujoco.MjData(m)
+        self.backend = backend
+        self._physics: RolloutPhysics | WarpPhysics
+        if backend == "mujoco":
+            self.nthread = max(1, min(nthread or default_threads(), num_envs))
+            self._physics = RolloutPhysics(m, n, self._substeps, self.nthread)
+        elif backend == "warp":
+            from sim.warp_physics import WarpPhysics
+
+            self.nthread = 1
+            self._physics = WarpPhysics(m, n, self._substeps, device=device, **(warp_buffers or {}))
+        else:
+            raise ValueError(f"backend must be 'mujoco' or 'warp', got {backend!r}")
         self.state = BatchState(
             qpos=np.zeros((n, m.nq)),
             qvel=np.zeros((n, m.nv)),
@@ -187,10 +248,8 @@ class VecEnv:
             self._load(int(i), qpos[j], None if qvel_rows is None else qvel_rows[j])
 
     def close(self) -> None:
-        """Stop the stepping threads."""
-        if self._rollout is not None:
-            self._rollout.close()
-            self._rollout = None
+        """Stop the stepping threads (C backend) or let the device arrays go (Warp)."""
+        self._physics.close()
 
     def __enter__(self) -> VecEnv:
         return self
@@ -224,6 +283,7 @@ class VecEnv:
             mujoco.mj_kinematics(m, d)
             mujoco.mj_sensorPos(m, d)
         mujoco.mj_getState(m, d, self._states[i], _FULL)
+        self._dirty[i] = True
         st.qpos[i] = d.qpos
         st.qvel[i] = d.qvel
         st.sensordata[i] = d.sensordata
@@ -251,28 +311,14 @@ class VecEnv:
                 g = task.goal_qadr[k]
                 st.qpos[i, g + 3 : g + 7] = q
                 self._states[i, 1 + g + 3 : 1 + g + 7] = q
+            self._dirty[i] = True
 
     def _run(self, ctrl: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Advance every environment by ``substeps`` physics steps; returns which went unstable."""
-        if self._rollout is None:
-            raise RuntimeError("the environment is closed")
-        self._control[:] = ctrl[:, None, :]
-        t_expected = self._states[:, 0] + (self._substeps - 0.5) * self.model.opt.timestep
-        self._rollout.rollout(
-            self._models,
-            self._rdatas,
-            self._states,
-            self._control,
-            control_spec=_CTRL,
-            skip_checks=True,
-            nstep=self._substeps,
-            state=self._out_state,
-            sensordata=self._out_sens,
-        )
-        self._states[:] = self._out_state[:, -1]
+        sensordata, unstable = self._physics.advance(self._states, ctrl, self._dirty)
+        self._dirty[:] = False
         st = self.state
         st.qpos[:] = self._states[:, self._qpos_cols]
         st.qvel[:] = self._states[:, self._qvel_cols]
-        st.sensordata[:] = self._out_sens[:, -1]
-        # MuJoCo resets a diverging simulation to qpos0 and time 0 inside mj_step: catch that here.
-        return self._states[:, 0] < t_expected
+        st.sensordata[:] = sensordata
+        return unstable

@@ -43,6 +43,11 @@ def test_a_migrated_setup_passes_and_names_what_it_runs_on(settings_env, checks)
     cuda = "CUDA" in found["compute"]["detail"] and "no CUDA device" not in found["compute"]["detail"]
     assert cuda == torch.cuda.is_available()
     assert found["gpu packages"]["required"] is False
+    # The gpu extra is a dev dependency, so the suite has the Warp backend; a GPU-less machine puts
+    # the model on Warp's CPU device.
+    warp = found["simulator warp"]
+    assert warp["ok"] and warp["required"] is False, warp
+    assert ("on cuda" if torch.cuda.is_available() else "on cpu") in warp["detail"]
 
 
 def test_a_database_that_was_never_migrated_fails_the_check_without_creating_it(
