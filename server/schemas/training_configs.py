@@ -45,6 +45,8 @@ class PPOOverrides(_Overrides):
     num_envs: Annotated[int, Field(ge=1)] | None = None
     total_iterations: Annotated[int, Field(ge=1)] | None = None
     device: Device | None = None
+    sim_backend: Literal["mujoco", "warp"] | None = None
+    sim_device: Device | None = None
     rollout_steps: Annotated[int, Field(ge=1)] | None = None
     gamma: Annotated[float, Field(gt=0, le=1)] | None = None
     gae_lambda: Fraction | None = None

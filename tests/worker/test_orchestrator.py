@@ -367,3 +367,17 @@ def test_training_jobs_without_a_cuda_device_keep_the_task_names_queue(db):
     sent = send.take()
     assert [n for n, _ in sent] == ["ppo.train_policy"] * 2
     assert [send.queues[a[1]] for _, a in sent] == [None, None]
+
+
+def test_ppo_jobs_whose_envs_step_on_a_cuda_warp_device_go_to_the_gpu_queue(db):
+    """The networks on the CPU, the physics on CUDA: still a GPU job. Warp on the CPU is not."""
+    send = Outbox()
+    on_cuda = CONFIG | {"ppo": {"total_iterations": 4, "sim_backend": "warp"}}  # sim_device: cuda
+    advance_iteration(db, make_iteration(db, on_cuda), send)
+    sent = send.take()
+    assert [n for n, _ in sent] == ["ppo.train_policy"] * 2
+    assert [send.queues[a[1]] for _, a in sent] == ["gpu", "gpu"]
+    on_cpu = CONFIG | {"ppo": {"total_iterations": 4, "sim_backend": "warp", "sim_device": "cpu"}}
+    advance_iteration(db, make_iteration(db, on_cpu), send)
+    sent = send.take()
+    assert [send.queues[a[1]] for _, a in sent] == [None, None]

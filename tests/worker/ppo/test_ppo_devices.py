@@ -71,3 +71,38 @@ def test_a_checkpoint_trained_on_cuda_resumes_on_the_cpu(tmp_path: Path, toy_fac
     assert result.iteration == 4
     weights = load_checkpoint(latest_checkpoint(tmp_path)).agent.state_dict()  # type: ignore[arg-type]
     assert all(np.isfinite(w.numpy()).all() for w in weights.values())
+
+
+@pytest.mark.slow
+def test_ppo_trains_on_envs_stepped_by_mujoco_warp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``sim_backend="warp"``: the trainer's envs and its checkpoint evaluations are Warp-stepped."""
+    import sim
+
+    made: list[tuple[str, str | None]] = []
+    real_make = sim.make
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        env = real_make(*args, **kwargs)
+        made.append((env.backend, kwargs.get("device")))
+        return env
+
+    monkeypatch.setattr(sim, "make", spy)
+    config = PPOConfig(
+        task="HandOver", num_envs=4, rollout_steps=4, total_iterations=2, checkpoint_every=2,
+        eval_episodes=2, actor_hidden=(32,), critic_hidden=(32,), seed=0, sim_backend="warp", sim_device="cpu",
+    )  # fmt: skip
+    result = train_policy(config, tmp_path)
+    assert made == [("warp", "cpu"), ("warp", "cpu")]  # training, then the checkpoint's evaluation
+    assert [row["global_step"] for row in result.metrics] == [16, 32]
+    assert all(np.isfinite(row["task_reward"]) for row in result.metrics)
+    assert load_checkpoint(latest_checkpoint(tmp_path)).config.sim_backend == "warp"  # type: ignore[arg-type]
+
+
+@NO_CUDA
+def test_ppo_on_a_cuda_warp_device_without_one_is_a_readable_error(tmp_path: Path) -> None:
+    from sim.warp_physics import WarpUnavailable
+
+    config = _tiny(task="HandOver", num_envs=2, sim_backend="warp", sim_device="cuda")
+    with pytest.raises(WarpUnavailable, match="Warp device 'cuda' is not available"):
+        train_policy(config, tmp_path)
+    assert latest_checkpoint(tmp_path) is None

@@ -30,7 +30,12 @@ class PPOConfig:
     total_iterations: int = 200
     """PPO iterations (collect + update); the paper's "20000 episodes" are 20000 iterations."""
     device: str = "cpu"
-    """Torch device of the networks and the rollout buffer ("cuda" on GPU workers); sim runs on CPU."""
+    """Torch device of the networks and the rollout buffer ("cuda" on GPU workers)."""
+    sim_backend: Literal["mujoco", "warp"] = "mujoco"
+    """Physics of the training and evaluation envs (`sim.make`'s ``backend``): the C library in
+    threads, or MuJoCo Warp on `sim_device`."""
+    sim_device: str = "cuda"
+    """The Warp device of ``sim_backend="warp"``: "cuda", "cuda:N", or "cpu" (for tests)."""
 
     # --- rollout and GAE ---
     rollout_steps: int = 8

@@ -68,3 +68,16 @@ def default_env_factory(task: str, num_envs: int, seed: int) -> VecEnv:
     import sim
 
     return sim.make(task, num_envs=num_envs, seed=seed)
+
+
+def backend_env_factory(backend: str, device: str) -> EnvFactory:
+    """`sim.make` with a physics backend: `default_env_factory` for "mujoco", else MuJoCo Warp on ``device``."""
+    if backend == "mujoco":
+        return default_env_factory
+
+    def make(task: str, num_envs: int, seed: int) -> VecEnv:
+        import sim
+
+        return sim.make(task, num_envs=num_envs, seed=seed, backend=backend, device=device)
+
+    return make

@@ -32,6 +32,7 @@ from worker.training.ppo.envs import (
     ReportsStats,
     Resettable,
     RewardTransform,
+    backend_env_factory,
     close_env,
     default_env_factory,
 )
@@ -124,6 +125,8 @@ def train_policy(
     """
     cfg = config
     dev = torch_device(cfg.device)
+    if env_factory is default_env_factory:
+        env_factory = backend_env_factory(cfg.sim_backend, cfg.sim_device)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
