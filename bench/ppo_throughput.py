@@ -20,7 +20,10 @@ its bound and against the sim alone. The last line printed is one JSON object
 `{"metric", "value", "baseline", "ratio", "unit", ...}`.
 
     .venv/bin/python bench/ppo_throughput.py [--task HandOver] [--num-envs 64] [--rounds 3]
-        [--iterations 3] [--threads N] [--hidden H ...]
+        [--iterations 3] [--threads N] [--hidden H ...] [--device cuda] [--backend warp --sim-device cuda]
+
+``--device`` puts the networks (PPO's and the networks-alone timing) on a torch device;
+``--backend warp`` steps the envs (PPO's and the baseline's) with MuJoCo Warp on ``--sim-device``.
 """
 
 from __future__ import annotations
@@ -40,10 +43,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def sim_steps_per_s(task: str, num_envs: int, steps: int, seed: int) -> float:
+def sim_steps_per_s(
+    task: str, num_envs: int, steps: int, seed: int, backend: str = "mujoco", sim_device: str = "cpu"
+) -> float:
     import sim
 
-    env = sim.make(task, num_envs=num_envs, seed=seed)
+    env = sim.make(task, num_envs=num_envs, seed=seed, backend=backend, device=sim_device)
     rng = np.random.default_rng(seed)
     env.reset()
     actions = rng.uniform(-1.0, 1.0, size=(steps + 1, num_envs, env.act_dim)).astype(np.float32)
@@ -62,12 +67,14 @@ def network_seconds_per_iteration(cfg: Any, obs_dim: int, act_dim: int, repeats:
 
     from worker.training.ppo.networks import Agent
 
-    agent = Agent(obs_dim, act_dim, cfg.actor_hidden, cfg.critic_hidden)
+    device = torch.device(cfg.device)
+    agent = Agent(obs_dim, act_dim, cfg.actor_hidden, cfg.critic_hidden).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=1e-4)
     n, batch = cfg.num_envs, cfg.num_envs * cfg.rollout_steps
     minibatch = batch // cfg.num_minibatches
-    obs_step = torch.randn(n, obs_dim)
-    obs_mb, actions_mb = torch.randn(minibatch, obs_dim), torch.randn(minibatch, act_dim)
+    obs_step = torch.randn(n, obs_dim, device=device)
+    obs_mb = torch.randn(minibatch, obs_dim, device=device)
+    actions_mb = torch.randn(minibatch, act_dim, device=device)
     times = []
     for _ in range(repeats + 1):  # the first repeat warms torch up
         t0 = time.perf_counter()
@@ -80,6 +87,8 @@ def network_seconds_per_iteration(cfg: Any, obs_dim: int, act_dim: int, repeats:
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
         times.append(time.perf_counter() - t0)
     return statistics.median(times[1:])
 
@@ -99,12 +108,19 @@ def measure_preset(
         seed=args.seed,
         checkpoint_every=10**9,
         eval_episodes=0,
+        device=args.device,
+        sim_backend=args.backend,
+        sim_device=args.sim_device,
         **nets,
     )
     steps_per_round = base.rollout_steps * args.iterations
     iteration_rows: list[dict[str, Any]] = []
     for r in range(args.rounds):
-        baseline_rates.append(sim_steps_per_s(args.task, args.num_envs, steps_per_round, args.seed + r))
+        baseline_rates.append(
+            sim_steps_per_s(
+                args.task, args.num_envs, steps_per_round, args.seed + r, args.backend, args.sim_device
+            )
+        )
         cfg = dataclasses.replace(base, total_iterations=(r + 1) * args.iterations)
         rows: list[dict[str, Any]] = []
         train_policy(cfg, run_dir / preset, on_metrics=rows.append)
@@ -152,6 +168,9 @@ def main() -> None:
         help="actor and critic hidden sizes for every preset (default: each preset's own)",
     )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--device", default="cpu", help="torch device of the networks: cpu, cuda, cuda:N")
+    ap.add_argument("--backend", choices=("mujoco", "warp"), default="mujoco", help="the envs' physics")
+    ap.add_argument("--sim-device", default="cuda", help="the Warp device of --backend warp")
     args = ap.parse_args()
 
     import torch
@@ -170,7 +189,10 @@ def main() -> None:
         preset: measure_preset(preset, args, run_dir, baseline_rates, nets) for preset in ("paper", "cpu")
     }
     baseline = statistics.median(baseline_rates)
-    print(f"task {args.task}, N={args.num_envs}, torch threads {args.threads}")
+    print(
+        f"task {args.task}, N={args.num_envs}, torch threads {args.threads}, networks on {args.device}, "
+        f"physics {args.backend}" + (f" on {args.sim_device}" if args.backend == "warp" else "")
+    )
     print(f"sim stepping alone (random actions): {baseline:.1f} env steps/s")
     paper, cpu = results["paper"], results["cpu"]
     print(
