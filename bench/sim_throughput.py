@@ -1,6 +1,7 @@
 """Batched env steps/s of `sim.make` against `mujoco.rollout` stepping the same model.
 
-For HandOver and CatchUnderarm at N = 64 under uniform random actions:
+For HandOver and CatchUnderarm (or the ``--task`` list: any registered task) at N = 64 under uniform
+random actions:
 - env: `VecEnv.step` (physics, observation, reward, success and auto-resets included);
 - baseline: `mujoco.rollout.Rollout` with the same thread count, called once per control step
   with ``nstep = 2`` substeps, on exactly the states the env stepped from and the same controls,
@@ -12,8 +13,8 @@ With ``--backend warp [--device cuda] --num-envs 1024,4096``: `sim.make(..., bac
 HandOver at each size against the C backend's `sim.make` at the same size, both whole env steps
 under the same random actions, after a warm-up that builds Warp's kernels (minutes when cold).
 
-Usage: ``python bench/sim_throughput.py [--num-envs 64] [--steps 200] [--repeats 3] [--threads N]
-[--backend mujoco|warp] [--device D]``. The last line is one JSON object ``{"metric", "value",
+Usage: ``python bench/sim_throughput.py [--task T,...] [--num-envs 64] [--steps 200] [--repeats 3]
+[--threads N] [--backend mujoco|warp] [--device D]``. The last line is one JSON object ``{"metric", "value",
 "baseline", "ratio", "unit"}`` (for warp: at the largest size).
 """
 
@@ -31,6 +32,7 @@ import sim
 from sim.vec import VecEnv, default_threads
 
 TASKS = ("HandOver", "CatchUnderarm")
+"""The default ``--task`` list."""
 
 
 def time_paired(env: VecEnv, actions: np.ndarray, nthread: int, seed: int) -> tuple[float, float]:
@@ -115,6 +117,7 @@ def warp_main(sizes: list[int], steps: int, threads: int, device: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--task", default=",".join(TASKS), help="comma-separated task names (C backend)")
     parser.add_argument("--num-envs", default="64", help="one size, or several comma-separated (warp)")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=3)
@@ -131,9 +134,13 @@ def main() -> None:
         return
     if len(sizes) != 1:
         parser.error("--num-envs takes one size for the C backend's comparison with mujoco.rollout")
+    tasks = [t for t in args.task.split(",") if t]
+    unknown = [t for t in tasks if t not in sim.list_tasks()]
+    if unknown or not tasks:
+        parser.error(f"--task: unknown {unknown or tasks}; registered: {', '.join(sim.list_tasks())}")
     n, steps = sizes[0], args.steps
     total_env_t = total_base_t = 0.0
-    for name in TASKS:
+    for name in tasks:
         env = sim.make(name, num_envs=n, seed=0, nthread=args.threads)
         rng = np.random.default_rng(0)
         actions = rng.uniform(-1.0, 1.0, (steps, n, env.act_dim))
@@ -149,12 +156,12 @@ def main() -> None:
             f"{name}: N={n} threads={args.threads} env {args.repeats * n * steps / e:,.0f} steps/s, "
             f"mujoco.rollout {args.repeats * n * steps / b:,.0f} steps/s, ratio {b / e:.3f}"
         )
-    value = len(TASKS) * args.repeats * n * steps / total_env_t
-    baseline = len(TASKS) * args.repeats * n * steps / total_base_t
+    value = len(tasks) * args.repeats * n * steps / total_env_t
+    baseline = len(tasks) * args.repeats * n * steps / total_base_t
     print(
         json.dumps(
             {
-                "metric": f"sim_env_steps_per_s_N{n}_HandOver_CatchUnderarm",
+                "metric": f"sim_env_steps_per_s_N{n}_{'_'.join(tasks)}",
                 "value": round(value, 1),
                 "baseline": round(baseline, 1),
                 "ratio": round(value / baseline, 3),
