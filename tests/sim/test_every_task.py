@@ -55,6 +55,14 @@ def test_registry_lists_the_ported_tasks() -> None:
     assert sim.list_tasks() == list(EXPECTED_DIMS)
     splits = (set(SEEN_TASKS), set(UNSEEN_TASKS), set(OPTIONAL_TASKS))
     assert set.union(*splits) == set(TASKS) and sum(map(len, splits)) == len(TASKS)
+    # The paper's split (Ding et al., TASKS.md section 5): 17 seen tasks, 4 unseen.
+    assert (len(SEEN_TASKS), len(UNSEEN_TASKS)) == (len(sim.SEEN_TASKS), len(sim.UNSEEN_TASKS)) == (17, 4)
+    assert set(sim.UNSEEN_TASKS) == {
+        "CatchAbreastPen",
+        "CatchUnderarmPen",
+        "TwoCatchAbreast",
+        "GraspAndPlaceEgg",
+    }
     assert (
         OPTIONAL_TASKS
         == ("DoorCloseOutward", "SwingCup", "Kettle", "ReOrientation")

@@ -134,8 +134,10 @@ def _placed(env: VecEnv, obj_pos: np.ndarray, tip_targets: np.ndarray | None = N
     return replace(st, qpos=qpos, sensordata=sens)
 
 
-def test_block_in_the_bucket_is_success() -> None:
-    env = sim.make("GraspAndPlace", num_envs=1, seed=0, autoreset=False)
+@pytest.mark.parametrize(("name", "rest_z"), [("GraspAndPlace", 0.635), ("GraspAndPlaceEgg", 0.640)])
+def test_block_in_the_bucket_is_success(name: str, rest_z: float) -> None:
+    """The object (block, or the unseen task's egg) in the bucket; the reward is the shared formula's."""
+    env = sim.make(name, num_envs=1, seed=0, autoreset=False)
     task = env.task
     inside = a([0.0, 0.2, 0.635])
     res = task.evaluate(_placed(env, inside, np.stack([BUCKET, inside])))
@@ -144,7 +146,8 @@ def test_block_in_the_bucket_is_success() -> None:
     above = BUCKET + a([0.0, 0.0, 0.05])
     res = task.evaluate(_placed(env, above, np.stack([BUCKET, above])))
     assert res.success[0] and res.reward[0] == pytest.approx(19.8)
-    # In the simulator: the block dropped into the bucket stays on its floor, and success is latched.
+    # In the simulator: the object dropped into the bucket stays on its floor, and success is latched
+    # (the egg rests 5 mm higher: its half-height is larger).
     qpos = env.state.qpos[0].copy()
     qpos[task.index.obj_pos_cols[0]] = inside
     env.set_state([0], qpos)
@@ -152,7 +155,7 @@ def test_block_in_the_bucket_is_success() -> None:
         _, _, _, info = env.step(np.zeros((1, 52)))
         assert info["step_success"][0]
     block = info["qpos"][0, task.index.obj_pos_cols[0]]
-    assert np.all(np.abs(block[:2] - BUCKET[:2]) < 0.03) and block[2] == pytest.approx(0.635, abs=2e-3)
+    assert np.all(np.abs(block[:2] - BUCKET[:2]) < 0.03) and block[2] == pytest.approx(rest_z, abs=2e-3)
     assert info["success"][0]
     env.close()
 
