@@ -1,6 +1,7 @@
 """One tiny iteration end to end: the API launches it, a real Celery worker process (embedded
 SQLite broker, beat inside the worker) trains, rolls out and renders, a labeler answers through
-the HTTP API, the RM trains, and the next iteration starts fine-tuning with it."""
+the HTTP API, the RM trains, and the next iteration starts fine-tuning with it. Its two tasks are
+HandOver and DoorOpenInward, so a task of the later suite goes through every phase too."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ TINY_PPO = {
     "variant": "diversity",
 }
 BODY = {
-    "tasks": ["HandOver", "CatchUnderarm"],
+    "tasks": ["HandOver", "DoorOpenInward"],  # a catch task and an articulated table task
     "seeds_per_task": 2,
     "ppo": TINY_PPO,
     "rollouts_per_checkpoint": 2,
