@@ -70,23 +70,29 @@ def test_one_step_from_the_same_states_matches_the_c_backend(warm_warp: None) ->
     6e-8 when nothing touches to 1.1e-3 when a finger meets a finger or the egg (Warp's convex
     collision and float32 against C's float64; other action draws reached 2e-2); a 1e-6 nudge of
     C's own qpos moves it about 1e-5 in a step. The hand joints' actuator forces (the
-    reward-engineering baseline's input): median 5e-7, at most 4e-4.
+    reward-engineering baseline's input): median 5e-7, at most 4e-4. Observations: median 7e-4,
+    up to 0.5 in the columns that read contacts (10 x fingertip force-torque, fingertip and joint
+    velocities) at those events; rewards: median 1e-7, at most 1.1e-5.
     """
-    gaps, torque_gaps = [], []
+    gaps, torque_gaps, obs_gaps, reward_gaps = [], [], [], []
     for seed in (3, 4, 5):
         c_env = sim.make("HandOver", num_envs=N, seed=seed, nthread=1)
         w_env = sim.make("HandOver", num_envs=N, seed=seed, backend="warp", device="cpu")
         for a in _actions(10, c_env.act_dim, seed=seed):
             w_env.set_state(list(range(N)), c_env.state.qpos.copy(), c_env.state.qvel.copy())
-            _, _, _, info_c = c_env.step(a)
-            _, _, _, info_w = w_env.step(a)
+            _, reward_c, _, info_c = c_env.step(a)
+            _, reward_w, _, info_w = w_env.step(a)
             gaps.append(np.abs(info_c["qpos"] - info_w["qpos"]).max())
             torque_gaps.append(np.abs(info_c["hand_torques"] - info_w["hand_torques"]).max())
+            obs_gaps.append(np.abs(info_c["final_obs"] - info_w["final_obs"]).max())
+            reward_gaps.append(np.abs(reward_c - reward_w).max())
         c_env.close()
         w_env.close()
     assert np.median(gaps) < 1e-4, gaps
     assert max(gaps) < 5e-2, gaps
     assert np.median(torque_gaps) < 1e-4 and max(torque_gaps) < 1e-1, torque_gaps
+    assert np.median(obs_gaps) < 5e-3, obs_gaps
+    assert max(reward_gaps) < 1e-3, reward_gaps
 
 
 def test_same_seed_same_trajectory_and_reset_reseeds(warm_warp: None) -> None:
