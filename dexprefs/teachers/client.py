@@ -54,6 +54,9 @@ class TeacherClient:
         self.http = http if http is not None else httpx.Client(base_url=base_url.rstrip("/"), timeout=timeout)
         self._credentials: tuple[str, str] | None = None
         self._headers: dict[str, str] = {}
+        self.retry_after: int | None = None
+        """The last empty answer's ``Retry-After`` (seconds): other labelers hold pairs this account
+        may still get. None after a pair, or after an empty answer without it."""
 
     def close(self) -> None:
         if self._own:
@@ -102,9 +105,13 @@ class TeacherClient:
         return response.json()
 
     def next_pair(self, exclude: list[int] | tuple[int, ...] = ()) -> dict[str, Any] | None:
-        """The leased pair (``pair_id``, ``task``, ``left``, ``right``, ``lease_expires_at``) or None (204)."""
+        """The leased pair (``pair_id``, ``task``, ``left``, ``right``, ``lease_expires_at``) or None
+        (204; `retry_after` then says whether to ask again)."""
         response = self._call("GET", "/api/v1/pairs/next", params={"exclude": list(exclude)[:4]})
+        self.retry_after = None
         if response.status_code == 204:
+            header = response.headers.get("Retry-After")
+            self.retry_after = int(header) if header is not None and header.isdigit() else None
             return None
         if response.status_code != 200:
             raise ApiError(response.status_code, f"next pair: {_detail(response)}")

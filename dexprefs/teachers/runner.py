@@ -124,6 +124,9 @@ def run_teacher(
 ) -> TeachStats:
     """Label as ``username`` until the queue is empty / ``max_labels`` / ``stop``; returns the stats.
 
+    "Empty" means nothing is left for this account: while other labelers hold leases on pairs it
+    may still get (the server's ``Retry-After`` on an empty answer), it waits for them.
+
     ``until_empty=False`` polls every ``poll_seconds`` after a 204 (new batches appear while an
     iteration runs) until ``stop`` (an Event or a callable) is set. Raises TeacherError only
     before it starts (login refused; with ``check_profile`` an account whose ``profile`` does not
@@ -211,12 +214,14 @@ def run_teacher(
                     pair = None  # only pairs this run skipped are left for it
                 avoided_in_a_row = 0
                 if pair is None:
-                    if until_empty:
+                    # Retry-After: other labelers hold pairs this one may still get (a pair that
+                    # wants two labels, leased by the other teacher); wait for them, then stop.
+                    if until_empty and client.retry_after is None:
                         stats.stopped = "empty"
                         break
                     if on_progress is not None:
                         on_progress(stats)
-                    if _wait(stop, poll_seconds):
+                    if _wait(stop, min(poll_seconds, float(client.retry_after or poll_seconds))):
                         stats.stopped = "stop"
                         break
                     continue

@@ -33,6 +33,7 @@ from sqlalchemy import (
     bindparam,
     delete,
     exists,
+    func,
     literal_column,
     or_,
     select,
@@ -42,6 +43,7 @@ from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.dml import ReturningInsert
 from sqlalchemy.sql.elements import BindParameter
+from sqlalchemy.sql.selectable import Exists
 
 from server.db.base import table_of
 from server.db.models import Label, Lease, Pair, Trajectory
@@ -94,11 +96,16 @@ _EXTEND = (
 _PAIR_BY_ID = select(*PAIR_COLUMNS).where(pair_table.c.id == bindparam("pair_id"))
 
 
-def _candidates(lock: bool) -> Select:
-    """The queue query: PAIR_COLUMNS and labels_missing of the open pairs a labeler may take."""
-    labelled_by_me = exists().where(
+def _labelled_by_me() -> Exists:
+    """The pair row has a label of the ``labeler_id`` parameter."""
+    return exists().where(
         and_(label_table.c.pair_id == pair_table.c.id, label_table.c.labeler_id == bindparam("labeler_id"))
     )
+
+
+def _candidates(lock: bool) -> Select:
+    """The queue query: PAIR_COLUMNS and labels_missing of the open pairs a labeler may take."""
+    labelled_by_me = _labelled_by_me()
     held_by_other = exists().where(
         and_(
             lease_table.c.pair_id == pair_table.c.id,
@@ -129,6 +136,27 @@ def _candidates(lock: bool) -> Select:
 
 
 _CANDIDATES = {True: _candidates(lock=True), False: _candidates(lock=False)}
+
+
+def _soonest_release() -> Select:
+    """The earliest expiry of other labelers' leases on open pairs this labeler may take later."""
+    labelled_by_me = _labelled_by_me()
+    return (
+        select(func.min(lease_table.c.expires_at))
+        .select_from(pair_table.join(lease_table, lease_table.c.pair_id == pair_table.c.id))
+        .where(pair_table.c.labels_missing > literal_column("0"), ~labelled_by_me)
+        .where(
+            lease_table.c.expires_at > bindparam("now"), lease_table.c.labeler_id != bindparam("labeler_id")
+        )
+        .where(
+            or_(pair_table.c.repeat_for_id.is_(None), pair_table.c.repeat_for_id == bindparam("labeler_id"))
+        )
+        .where(or_(pair_table.c.not_before.is_(None), pair_table.c.not_before <= bindparam("now")))
+        .where(pair_table.c.id.not_in(_EXCLUDE))
+    )
+
+
+_SOONEST_RELEASE = _soonest_release()
 
 
 def _acquire(
@@ -226,6 +254,18 @@ def candidate_pairs(
         _CANDIDATES[lock], {"labeler_id": labeler_id, "now": now, "limit": limit, "exclude": list(exclude)}
     )
     return [(_queued(row), row[5]) for row in rows]
+
+
+def soonest_release(
+    session: Session, labeler_id: int, now: datetime, exclude: Sequence[int] = ()
+) -> datetime | None:
+    """When the first of the other labelers' leases on open pairs this labeler may still take
+    (not labelled by them, not another's repeat, past ``not_before``, outside ``exclude``) ends,
+    or None when no such lease exists. Such a pair comes back to the queue when its holder answers
+    (if it needs more than that one label) or lets the lease lapse."""
+    params = {"labeler_id": labeler_id, "now": now, "exclude": list(exclude)}
+    value: datetime | None = session.connection().execute(_SOONEST_RELEASE, params).scalar()
+    return value
 
 
 def try_acquire(

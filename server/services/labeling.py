@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 import time
 from collections.abc import Sequence
@@ -24,6 +25,8 @@ from server.services.errors import Conflict, NotFound, ServiceError
 CANDIDATES_PER_TRY = 16
 ACQUIRE_ROUNDS = 4
 BUSY_RETRY_SECONDS = 0.01
+RETRY_AFTER_CAP_SECONDS = 30
+"""The longest ``Retry-After`` of an empty queue: the labeling page's own poll period."""
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,20 @@ def next_pair(
                 return _commit_leased(session, pair, left, expires_at)
     session.commit()
     return None
+
+
+def retry_after_seconds(
+    session: Session, labeler_id: int, exclude: Sequence[int] = (), *, cap: int = RETRY_AFTER_CAP_SECONDS
+) -> int | None:
+    """After `next_pair` found nothing: seconds until a pair this labeler may still take can come
+    back (the first lease other labelers hold on one ends; at most ``cap``, at least 1), or None
+    when none is held, so that nothing more will come until new pairs are queued."""
+    now = utcnow()
+    ends = leases_repo.soonest_release(session, labeler_id, now, exclude)
+    session.commit()
+    if ends is None:
+        return None
+    return max(1, min(cap, math.ceil((ends - now).total_seconds())))
 
 
 def _commit_leased(session: Session, pair: QueuedPair, left: int, expires_at: datetime) -> LeasedPair:

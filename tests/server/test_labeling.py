@@ -49,13 +49,23 @@ def test_same_pair_again_until_answered_then_never_again(client, make_user, make
     assert client.get("/api/v1/pairs/next", headers=labeler.headers).status_code == 204
 
 
-def test_a_leased_pair_is_never_given_to_another_labeler(client, make_user, make_batch):
+def test_a_leased_pair_is_never_given_to_another_labeler(client, make_user, make_batch, db):
+    """...and the other labeler's empty answer says when to ask again (Retry-After, seconds)."""
     make_batch(n_pairs=1, labels_per_pair=3)
     ana, bo = make_user("labeler"), make_user("labeler")
     held = client.get("/api/v1/pairs/next", headers=ana.headers).json()
-    assert client.get("/api/v1/pairs/next", headers=bo.headers).status_code == 204
+    waiting = client.get("/api/v1/pairs/next", headers=bo.headers)
+    assert waiting.status_code == 204 and 1 <= int(waiting.headers["Retry-After"]) <= 30
+    # A lease about to end: Retry-After is the seconds left on it.
+    with db.session() as session:
+        session.execute(update(Lease).values(expires_at=utcnow() + timedelta(seconds=4.5)))
+        session.commit()
+    assert client.get("/api/v1/pairs/next", headers=bo.headers).headers["Retry-After"] == "5"
     assert label(client, ana, held["pair_id"]).status_code == 201
+    # Ana answered: nothing is held for her, and nothing more comes for her without new pairs.
     assert client.get("/api/v1/pairs/next", headers=bo.headers).json()["pair_id"] == held["pair_id"]
+    done = client.get("/api/v1/pairs/next", headers=ana.headers)
+    assert done.status_code == 204 and "Retry-After" not in done.headers
 
 
 def test_pairs_with_most_labels_missing_come_first(client, make_user, make_batch, db):

@@ -69,3 +69,32 @@ def test_two_teachers_in_threads_fill_a_batch_and_the_cli_runs_more(
     # The same name with other parameters is refused (exit 1, one line), nothing is labelled.
     changed = CliRunner().invoke(app, [*args, "-t", "name=cli-myopic,noise=oracle"], env=env)
     assert changed.exit_code == 1 and "other teacher parameters" in changed.output
+
+
+def test_a_teacher_waits_for_a_pair_another_labeler_holds_before_it_calls_the_queue_empty(
+    live_server, client, admin, make_user, make_batch
+):
+    """The queue is empty for this teacher only while a person holds the one pair (2 labels wanted):
+    the server's Retry-After keeps the teacher asking; once the person answers, it labels the pair."""
+    make_batch(n_pairs=1, labels_per_pair=2)
+    person = make_user("labeler")
+    held = client.get("/api/v1/pairs/next", headers=person.headers).json()
+    token = login(live_server.url, admin.username, admin.password)
+    assert create_teacher_account(live_server.url, token, "patient", PASSWORD, Teacher(criterion="jerk"))
+    result = {}
+    thread = threading.Thread(
+        target=lambda: result.update(
+            stats=run_teacher(
+                live_server.url, "patient", PASSWORD, Teacher(criterion="jerk"), poll_seconds=0.05
+            )
+        )
+    )
+    thread.start()
+    thread.join(1.0)
+    assert thread.is_alive(), "the teacher stopped while the person held the pair it may still label"
+    answered = {"pair_id": held["pair_id"], "choice": "left", "client_token": "person-1"}
+    assert client.post("/api/v1/labels", headers=person.headers, json=answered).status_code == 201
+    thread.join(30)
+    assert not thread.is_alive()
+    stats = result["stats"]
+    assert (stats.posted, stats.stopped, stats.errors) == (1, "empty", 0)

@@ -16,6 +16,7 @@
   let upcoming = null;  // Promise of a prepared slot, or null
   let busy = false;
   let scrubbing = false;
+  let retryAfter = null;  // seconds, from an empty answer: others hold pairs this labeler may get
   // Pair ids this page holds a lease on (the one shown and the prefetched one): what pagehide
   // hands back, so that another labeler is served them at once instead of after the lease expires.
   const held = new Set();
@@ -57,7 +58,11 @@
   async function leaseNext(exclude) {
     const query = exclude.length ? "?" + exclude.map((id) => `exclude=${id}`).join("&") : "";
     const response = await api(`/api/v1/pairs/next${query}`);
-    if (response.status === 204) return null;
+    if (response.status === 204) {
+      const seconds = Number(response.headers.get("Retry-After"));
+      retryAfter = seconds > 0 ? seconds : null;
+      return null;
+    }
     if (!response.ok) throw new Error(`could not get a pair (${response.status})`);
     const pair = await response.json();
     held.add(pair.pair_id);
@@ -89,11 +94,14 @@
     if (!prepared) {
       current = null;
       el.empty.hidden = false;
-      el.task.textContent = "All done";
+      el.task.textContent = retryAfter ? "Waiting for pairs" : "All done";
       el.meta.textContent = "";
       setAnswerable(false);
-      say(notice);
-      setTimeout(start, 30000);
+      const waiting = retryAfter
+        ? `Other labelers hold the last pairs you can answer; checking again in ${retryAfter} s.`
+        : "";
+      say([notice, waiting].filter(Boolean).join(" "));
+      setTimeout(start, (retryAfter || 30) * 1000);
       return;
     }
     el.empty.hidden = true;

@@ -9,7 +9,7 @@ from server.api.media_urls import media_url
 from server.schemas.errors import error_responses
 from server.schemas.ids import PathId, RowId
 from server.schemas.pairs import PairPublic, PairSide
-from server.services.labeling import next_pair, release_pair
+from server.services.labeling import next_pair, release_pair, retry_after_seconds
 
 router = APIRouter(prefix="/api/v1/pairs", tags=["pairs"])
 
@@ -17,7 +17,15 @@ router = APIRouter(prefix="/api/v1/pairs", tags=["pairs"])
 @router.get(
     "/next",
     response_model=PairPublic,
-    responses={204: {"description": "nothing left for this labeler"}} | error_responses(401, 422),
+    responses={
+        204: {
+            "description": "nothing left for this labeler now. With a `Retry-After` header (seconds), "
+            "other labelers hold leases on pairs this labeler may still get: ask again then; "
+            "without one, nothing more comes until new pairs are queued",
+            "headers": {"Retry-After": {"schema": {"type": "integer", "minimum": 1}}},
+        }
+    }
+    | error_responses(401, 422),
 )
 def get_next_pair(
     session: SessionDep,
@@ -30,7 +38,9 @@ def get_next_pair(
     """Lease the next pair. Left/right order is random per lease and stored with the lease."""
     leased = next_pair(session, labeler.id, settings.lease_seconds, exclude)
     if leased is None:
-        return Response(status_code=status.HTTP_204_NO_CONTENT)
+        retry = retry_after_seconds(session, labeler.id, exclude)
+        headers = None if retry is None else {"Retry-After": str(retry)}
+        return Response(status_code=status.HTTP_204_NO_CONTENT, headers=headers)
 
     def side(trajectory_id: int) -> PairSide:
         video_path, poster_path = leased.media[trajectory_id]
