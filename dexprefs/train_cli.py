@@ -152,6 +152,8 @@ def train(
     except (TypeError, ValueError) as exc:
         raise fail(str(exc).splitlines()[0], 2) from None
     start_checkpoint = _start_checkpoint(init_from, config) if init_from is not None else None
+    if config.noise_std_from_start and start_checkpoint is None:
+        raise fail("--set noise_std_from_start: holds a start checkpoint's action std; give --init-from", 2)
 
     out = out or Path("runs") / f"{task}-{preset}-s{seed}"
     out.mkdir(parents=True, exist_ok=True)

@@ -9,37 +9,18 @@ names (``reward_model_id``) or else the parent iteration's. The child's kind fol
 
 from __future__ import annotations
 
-from typing import Any
-
 from server.db.base import utcnow
 from server.db.models import FINETUNE_VARIANT_KIND, RM_VARIANTS, Policy, PolicyKind, RewardModelStatus
 from server.repositories import iterations as repo
+from server.schemas.training_configs import finetune_ppo_config
 from worker.iteration_jobs import IterationFailed, Step
 
-BUDGET_KEYS = ("env_steps", "total_iterations")
 NAME_SUFFIX = {
     PolicyKind.rm_finetuned: "rm",
     PolicyKind.kl_ablation: "kl",
     PolicyKind.re_baseline: "re",
     PolicyKind.task_finetuned: "task",
 }
-
-
-def finetune_ppo_config(ppo: dict[str, Any], finetune_ppo: dict[str, Any]) -> dict[str, Any]:
-    """The iteration's ``ppo`` under its ``finetune_ppo``; a budget given in ``finetune_ppo`` (in env
-    steps or iterations) replaces the originals' budget instead of sitting beside it.
-
-    The originals' ``variant`` (Alg. 1's diversity or entropy term) is not passed on: a fine-tune
-    optimises the fine-tuning reward alone (eq. 3) unless ``finetune_ppo`` names a variant. With
-    it passed on, each fine-tune after the first of a set also pushes away from its siblings: in
-    the lr 1e-4 study (the same originals and seeds both times) the second original's fine-tunes
-    kept 0.73 (Policy+RM) and 0.39 (task-only) without the term and 0.33 and 0.03 with it
-    (docs/experiments/2026-12-22-study-finetune-lr-1e-4-no-diversity)."""
-    base = {key: value for key, value in ppo.items() if key != "variant"}
-    if any(key in finetune_ppo for key in BUDGET_KEYS):
-        for key in BUDGET_KEYS:
-            base.pop(key, None)
-    return {**base, **finetune_ppo}
 
 
 def create_policies(step: Step) -> None:

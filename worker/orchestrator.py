@@ -50,7 +50,7 @@ from worker.iteration_jobs import (
     settled,
     task_args,
 )
-from worker.iteration_policies import BUDGET_KEYS, create_policies, finetune_ppo_config
+from worker.iteration_policies import create_policies, finetune_ppo_config
 from worker.job_reaper import QUEUED_SECONDS, STALE_SECONDS, STOPPED, Reaped, reap_stale_jobs
 from worker.pair_candidates import (
     candidate_pairs,
@@ -61,7 +61,6 @@ from worker.pair_candidates import (
 )
 
 __all__ = [
-    "BUDGET_KEYS",
     "COLLECT",
     "DEFAULT_MAX_ATTEMPTS",
     "PHASES",

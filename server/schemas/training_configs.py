@@ -170,5 +170,93 @@ def setting_bound_problem(
     return None
 
 
+PPO_BUDGET_FIELDS = ("env_steps", "total_iterations")
+"""The two ways to give a PPO budget; a block names at most one."""
+
+
+def finetune_ppo_config(ppo: Mapping[str, Any], finetune_ppo: Mapping[str, Any]) -> dict[str, Any]:
+    """The fine-tunes' PPO overrides: the iteration's ``ppo`` under its ``finetune_ppo``. A budget
+    given in ``finetune_ppo`` (in env steps or iterations) replaces the originals' budget instead of
+    sitting beside it.
+
+    The originals' ``variant`` (Alg. 1's diversity or entropy term) is not passed on: a fine-tune
+    optimises the fine-tuning reward alone (eq. 3) unless ``finetune_ppo`` names a variant. With
+    it passed on, each fine-tune after the first of a set also pushes away from its siblings: in
+    the lr 1e-4 study (the same originals and seeds both times) the second original's fine-tunes
+    kept 0.73 (Policy+RM) and 0.39 (task-only) without the term and 0.33 and 0.03 with it
+    (docs/experiments/2026-12-22-study-finetune-lr-1e-4-no-diversity)."""
+    base = {key: value for key, value in ppo.items() if key != "variant"}
+    if any(key in finetune_ppo for key in PPO_BUDGET_FIELDS):
+        for key in PPO_BUDGET_FIELDS:
+            base.pop(key, None)
+    return {**base, **finetune_ppo}
+
+
+PPO_CHECKED_DEFAULTS: dict[str, Any] = {
+    "num_envs": 64,
+    "rollout_steps": 8,
+    "num_minibatches": 4,
+    "adaptive_lr": True,
+    "anneal_lr": False,
+    "lr_min": 1e-5,
+    "lr_max": 1e-2,
+    "noise_std_from_start": False,
+}
+"""The ``PPOConfig`` defaults of the fields that `ppo_consistency_problem` reads. With
+`PPO_CHECKED_PRESETS` and `PPO_CHECKED_TASKS` they resolve a block as the worker's
+``config_for_task`` does (dataclass defaults, then the preset, then the task's overrides, then the
+block); ``tests/server/test_iterations.py`` checks the three against the worker for every preset
+and task."""
+PPO_CHECKED_PRESETS: dict[str, dict[str, Any]] = {"paper": {}, "cpu": {"adaptive_lr": False}}
+"""Those fields as each preset of ``worker.training.ppo.config.PRESETS`` sets them."""
+PPO_CHECKED_TASKS: dict[str, dict[str, Any]] = {
+    "LiftUnderarm": {"rollout_steps": 20},
+    "BlockStack": {"num_minibatches": 8},
+}
+"""Those fields as ``worker.training.ppo.config.TASK_OVERRIDES`` sets them."""
+
+
+def resolved_ppo_values(task: str, block: Mapping[str, Any]) -> dict[str, Any]:
+    """The `PPO_CHECKED_DEFAULTS` fields of the ``PPOConfig`` that the worker builds for ``task``
+    from ``block`` (a ``ppo`` block, or `finetune_ppo_config`'s merge)."""
+    preset = str(block.get("preset", "paper"))
+    values = {
+        **PPO_CHECKED_DEFAULTS,
+        **PPO_CHECKED_PRESETS.get(preset, {}),
+        **PPO_CHECKED_TASKS.get(task, {}),
+    }
+    return values | {key: block[key] for key in PPO_CHECKED_DEFAULTS if key in block}
+
+
+def ppo_consistency_problem(name: str, task: str, block: Mapping[str, Any], has_start: bool) -> str | None:
+    """The first combination of fields that would make the worker's ``PPOConfig`` or trainer
+    refuse ``block`` for ``task`` (hours later, inside a job), as a message naming ``name.field``;
+    None when it is consistent. ``has_start``: the policies start from a checkpoint (a fine-tune,
+    or ``originals_from``)."""
+    values = resolved_ppo_values(task, block)
+    preset = str(block.get("preset", "paper"))
+    if values["anneal_lr"] and values["adaptive_lr"]:
+        source = "it sets" if "adaptive_lr" in block else f"the {preset} preset sets"
+        return (
+            f"{name}.anneal_lr: annealing needs adaptive_lr false, and {source} adaptive_lr true "
+            f"for {task} (the adaptive-KL schedule sets the lr itself); send adaptive_lr: false"
+        )
+    transitions = values["num_envs"] * values["rollout_steps"]
+    if transitions % values["num_minibatches"]:
+        return (
+            f"{name}.num_minibatches: {values['num_minibatches']} does not divide the "
+            f"{values['num_envs']} x {values['rollout_steps']} = {transitions} transitions of a "
+            f"{task} iteration (num_envs x rollout_steps)"
+        )
+    if values["lr_min"] > values["lr_max"]:
+        return f"{name}.lr_min: {values['lr_min']:g} is above lr_max {values['lr_max']:g}"
+    if values["noise_std_from_start"] and not has_start:
+        return (
+            f"{name}.noise_std_from_start: the {task} originals start from scratch, and it holds a "
+            "start checkpoint's action std (give the task originals_from, or leave it to finetune_ppo)"
+        )
+    return None
+
+
 PRESET_NAMES: tuple[str, ...] = get_args(Preset)
 LABELER_MODEL_NAMES: tuple[str, ...] = get_args(LabelerModel)

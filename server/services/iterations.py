@@ -37,7 +37,11 @@ from server.schemas.iterations import (
     Phase,
     PhaseProgress,
 )
-from server.schemas.training_configs import setting_bound_problem
+from server.schemas.training_configs import (
+    finetune_ppo_config,
+    ppo_consistency_problem,
+    setting_bound_problem,
+)
 from server.services.errors import Conflict, Invalid, NotFound
 
 ADVANCE_TASK = "iteration.advance"
@@ -89,6 +93,7 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
                 "with rm.ensemble_size >= 2"
             )
     _check_warmup(body, parent)
+    _check_ppo_consistency(body, parent)
     _check_finetuning_reward_model(session, body, parent)
     _check_originals_from(settings, body, parent)
     config = body.model_dump(exclude={"parent_id", "from_scratch"})
@@ -105,6 +110,22 @@ def create_iteration(session: Session, settings: Settings, body: IterationCreate
     enqueue_after_commit(session, settings, ADVANCE_TASK, iteration.id)
     session.commit()
     return iteration
+
+
+def _check_ppo_consistency(body: IterationCreate, parent: Iteration | None) -> None:
+    """Refuse, naming the field, PPO settings that the worker would refuse for some task once the
+    iteration's jobs run: the originals' ``ppo`` when the iteration trains originals, and the
+    fine-tunes' ``ppo`` under ``finetune_ppo`` always (an iteration that trains originals carries
+    it to the iterations that continue it)."""
+    finetunes = finetune_ppo_config(body.ppo, body.finetune_ppo)
+    for task in body.tasks:
+        problem = None
+        if parent is None:
+            problem = ppo_consistency_problem("ppo", task, body.ppo, task in body.originals_from)
+        if problem is None:
+            problem = ppo_consistency_problem("finetune_ppo", task, finetunes, has_start=True)
+        if problem is not None:
+            raise Invalid(problem)
 
 
 def _check_finetuning_reward_model(session: Session, body: IterationCreate, parent: Iteration | None) -> None:

@@ -96,6 +96,14 @@ def test_curve_writer_drops_rows_a_resume_will_redo(tmp_path):
         (["--task", "HandOver", "--env-steps", "10", "--set", "lr"], "expected KEY=VALUE"),
         (["--task", "HandOver"], "--env-steps is required"),
         (["--env-steps", "10"], "--task is required"),
+        (
+            ["--task", "HandOver", "--env-steps", "10", "--set", "lr_max=1e-6"],
+            "lr_min (1e-05) must be <= lr_max",
+        ),
+        (
+            ["--task", "HandOver", "--env-steps", "10", "--set", "noise_std_from_start=true"],
+            "--set noise_std_from_start: holds a start checkpoint's action std; give --init-from",
+        ),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line_naming_them(cli, tmp_path, args, needle):
@@ -103,7 +111,7 @@ def test_bad_arguments_exit_2_with_one_line_naming_them(cli, tmp_path, args, nee
     assert result.exit_code == 2, result.output
     assert needle in result.output
     assert len(result.output.strip().splitlines()) == 1
-    assert not (tmp_path / "never" / "checkpoints").exists()
+    assert not (tmp_path / "never").exists()
 
 
 def _weights(checkpoint: Path) -> dict[str, np.ndarray]:

@@ -53,3 +53,30 @@ def test_the_smoke_and_acceptance_configs_are_valid_iterations():
     # Its pretrained run is trained first (README); the test names the one its fixture trains.
     assert acceptance["pretrained"] == {"HandOver": "../../runs/competent-handover"}
     assert body.finetune == {"alpha": 0.2} and body.tasks == ["HandOver"]  # the paper's objective
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "acceptance.json",
+        "competent.json",
+        "smoke.json",
+        "study-finetune.json",
+        "study-short.json",
+        "study.json",
+    ],
+)
+def test_every_results_config_passes_the_apis_ppo_consistency_checks(name):
+    from pathlib import Path
+
+    from server.schemas.training_configs import finetune_ppo_config, ppo_consistency_problem
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "results" / name
+    raw = json.loads(path.read_text())
+    iteration = raw.get("iteration", raw)
+    pretrained = set(raw.get("pretrained", {})) | set(iteration.get("originals_from", {}))
+    ppo = iteration.get("ppo", {})
+    finetunes = finetune_ppo_config(ppo, iteration.get("finetune_ppo", {}))
+    for task in iteration["tasks"]:
+        assert ppo_consistency_problem("ppo", task, ppo, task in pretrained) is None
+        assert ppo_consistency_problem("finetune_ppo", task, finetunes, has_start=True) is None

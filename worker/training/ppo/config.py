@@ -152,6 +152,8 @@ class PPOConfig:
             raise ValueError("success_bonus must be >= 0")
         if (self.num_envs * self.rollout_steps) % self.num_minibatches:
             raise ValueError("num_envs * rollout_steps must be divisible by num_minibatches")
+        if self.lr_min > self.lr_max:
+            raise ValueError(f"lr_min ({self.lr_min:g}) must be <= lr_max ({self.lr_max:g})")
 
     @property
     def batch_size(self) -> int:

@@ -144,6 +144,11 @@ def train_policy(
         global_step = int(saved.state["global_step"])
         lr = float(saved.state["lr"])
 
+    if saved is None and init_from is None and cfg.noise_std_from_start:
+        raise ValueError(
+            "noise_std_from_start needs a start checkpoint (init_from); this run starts from scratch"
+        )
+
     # A resumed run reseeds its envs so it does not replay the first run's episodes.
     env_seed = cfg.seed if saved is None else cfg.seed + 7919 * start_iteration
     env = env_factory(cfg.task, cfg.num_envs, env_seed)
@@ -167,10 +172,6 @@ def train_policy(
         if cfg.noise_std_from_start:
             held = float(start.agent.log_std.detach().exp().mean())
             noise_std = (held, held)
-    elif cfg.noise_std_from_start:
-        raise ValueError(
-            "noise_std_from_start needs a start checkpoint (init_from); this run starts from scratch"
-        )
     agent.to(dev)
     optimizer = torch.optim.Adam(agent.parameters(), lr=lr, fused=True)  # fused: ~3x faster step on CPU
     if start is not None and cfg.init_optimizer:
