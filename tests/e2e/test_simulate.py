@@ -9,17 +9,27 @@ fine-tunes them with the paper's objective, ``r_task + 0.2 c r_HF`` (eq. rm_obj1
 
 The teacher's criterion is finger spread (neighbouring fingers' flexion apart, less is better), a
 property of posture: the mean actions set it (they are position targets), so a fine-tune of 100
-PPO iterations can change it, and the RM learns it from deterministic rollouts of three policies.
+PPO iterations can change it, and the RM learns it from deterministic rollouts of four policies.
 
 The originals train 10 iterations at lr 1e-5 from the pretrained checkpoint, so that they stay the
 policy that succeeds; the fine-tune runs 100 iterations at lr 3e-5. Each policy's success is its
 last checkpoint's deterministic evaluation on 128 episodes, and a fine-tune is evaluated on the
-same episode seed as its original. With 32 episodes the standard error of the mean change over 3
-seeds is about 0.07 at success 0.4, too close to the bound of 0.1; with 128 it is about 0.035. Six
-fine-tunes of the cached policy (originals 0.375-0.45, mean 0.40) changed by +0.09, +0.09, +0.07,
-+0.07, +0.04 and -0.07 (mean 0.45), the set's criterion from -0.0618 to -0.0541; at lr 1e-4 a fresh Adam's first steps cost success (one run: 0.67 to 0.45). Each train batch holds
-all 192 cross-policy pairs of the 24 originals' rollouts (3 x 8 x 8).
-"""
+same episode seed as its original.
+
+Four seeds of 16 rollouts each, because both assertions sit a few standard deviations from their
+bounds. Measured from one fixture (originals 0.77-0.81), each fine-tune set of 3 seeds with 8
+rollouts per policy: the set's criterion changed by +0.0050, +0.0086 and -0.0009 (one fresh-clone
+run of this test, which failed), its success by -0.03, -0.06 and -0.05; per seed the criterion
+change ranged -0.005 to +0.017 and the success change -0.12 to +0.08; the criterion's standard
+error per policy is 0.002-0.004 on 8 rollouts. With those spreads, 4 seeds and twice the
+rollouts cut the standard error of the set's criterion change from about 0.0033 to 0.0024 against
+a mean change near +0.005, and of its success change from about 0.04 to 0.035. The first run at
+4 x 16 (same fixture): criterion -0.0802 -> -0.0745 (every seed up, +0.004 to +0.010), success
+0.76 -> 0.74, in 12.4 minutes beside a training run on the 2 cores. The criterion's rise is the fine-tune's, not yet the RM's: the same fine-tunes with the
+task reward alone (alpha 0) changed it by +0.009, and 300 iterations instead of 100 by +0.011 at a
+success loss of 0.14. An earlier fixture (originals 0.375-0.45) changed by +0.09, +0.09, +0.07,
++0.07, +0.04 and -0.07 in success over six runs. Each train batch holds 192 of the cross-policy
+pairs of the 64 originals' rollouts."""
 
 from __future__ import annotations
 
@@ -157,7 +167,11 @@ def test_simulate_fine_tunes_competent_originals_with_the_papers_objective(tmp_p
     # exported arrays: the fine-tuned set's mean against the originals'.
     by_set = {(r["task"], r["kind"]): r for r in second["teachers"]["oracle"]["criterion_by_set"]}
     finetuned, original = by_set[("HandOver", "rm_finetuned")], by_set[("HandOver", "original")]
-    assert finetuned["trajectories"] == original["trajectories"] == 3 * LOOP["rollouts_per_checkpoint"]
+    assert (
+        finetuned["trajectories"]
+        == original["trajectories"]
+        == LOOP["seeds_per_task"] * LOOP["rollouts_per_checkpoint"]
+    )
     assert finetuned["mean"] > original["mean"], by_set
     # Each fine-tuned policy is reported against the original it started from.
     per_policy = {r["policy_id"]: r for r in second["teachers"]["oracle"]["criterion_by_policy"]}
