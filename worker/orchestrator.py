@@ -54,6 +54,7 @@ from worker.iteration_policies import create_policies, finetune_ppo_config
 from worker.job_reaper import QUEUED_SECONDS, STALE_SECONDS, STOPPED, Reaped, reap_stale_jobs
 from worker.pair_candidates import (
     candidate_pairs,
+    labelled_tasks,
     sample_pairs,
     scored_selection,
     train_candidate_rows,
@@ -148,7 +149,7 @@ def _labeling(step: Step) -> bool:
         rows, previous = train_candidate_rows(step.session, iteration)
         pairs = sample_pairs(
             rows,
-            list(step.config["tasks"]),
+            labelled_tasks(step.config),
             warmup if warmup is not None else int(step.config["pairs_per_batch"]),
             iteration.id,
             previous,

@@ -57,6 +57,13 @@ def sample_pairs(
     return pairs
 
 
+def labelled_tasks(config: dict[str, Any]) -> list[str]:
+    """The iteration's tasks whose trajectories its train batches pair: ``tasks`` less
+    ``unseen_tasks``."""
+    unseen = set(config.get("unseen_tasks") or ())
+    return [task for task in config["tasks"] if task not in unseen]
+
+
 def _rows(trajectories: list[Any]) -> list[tuple[int, str, int]]:
     return [(t.id, t.task, t.policy_id) for t in trajectories if t.policy_id is not None]
 

@@ -17,7 +17,13 @@ from server.db.models import BatchPurpose
 from server.db.session import Database, begin_write
 from server.repositories import batches as batches_repo
 from server.repositories import iterations as repo
-from worker.pair_candidates import candidate_pairs, scored_selection, train_candidate_rows, warmup_pairs
+from worker.pair_candidates import (
+    candidate_pairs,
+    labelled_tasks,
+    scored_selection,
+    train_candidate_rows,
+    warmup_pairs,
+)
 from worker.reward_models import labelled_pairs, rm_trajectory
 
 
@@ -58,7 +64,7 @@ def select_train_pairs(db: Database, store: ArtifactStore, iteration_id: int) ->
     strategy = str(config["pair_selection"])
     uniform_share = float(config.get("uniform_share", 0.25)) if warmup is None else 0.0
     wanted = int(config["pairs_per_batch"]) - (warmup or 0)
-    tasks = list(config["tasks"])
+    tasks = labelled_tasks(config)
     candidates = [
         (task, a, b)
         for task, pairs in candidate_pairs(rows, tasks, previous).items()

@@ -95,6 +95,10 @@ class IterationCreate(BaseModel):
         json_schema_extra={"items": {"type": "string", "enum": list(TASK_NAMES)}, "uniqueItems": True},
     )
     """Task names (``sim.list_tasks()``), each at most once."""
+    unseen_tasks: list[str] = Field(default_factory=list, max_length=64)
+    """Tasks of ``tasks`` kept out of every train batch: their policies are trained, fine-tuned,
+    rolled out and evaluated like the others, but the RM never learns from their trajectories,
+    so the report counts them as unseen (the paper's unseen tasks)."""
     seeds_per_task: int = Field(default=2, ge=2, le=64)
     """Policies per task; at least 2, because a pair shows trajectories of different policies."""
     ppo: dict[str, Any] = Field(default_factory=dict)
@@ -175,6 +179,20 @@ class IterationCreate(BaseModel):
     def _typed(cls, values: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
         name = info.field_name or ""
         return checked_overrides(name, TYPED[name], values)
+
+    @model_validator(mode="after")
+    def _unseen_among_the_tasks(self) -> IterationCreate:
+        for task in self.unseen_tasks:
+            if task not in self.tasks:
+                raise ValueError(f"unseen_tasks: {task[:64]!r} is not one of this iteration's tasks")
+        if len(set(self.unseen_tasks)) != len(self.unseen_tasks):
+            raise ValueError("unseen_tasks: each task at most once")
+        if self.train_rm and set(self.tasks) <= set(self.unseen_tasks):
+            raise ValueError(
+                "unseen_tasks: every task is unseen, so the train batch would have no pairs "
+                "(keep at least one task labelled, or send train_rm: false)"
+            )
+        return self
 
     @model_validator(mode="after")
     def _one_parent(self) -> IterationCreate:

@@ -359,3 +359,20 @@ def test_disagreement_selection_needs_a_parent_that_trained_an_ensemble(client, 
     assert detail["config"]["pair_selection"] == "disagreement" and detail["config"]["uniform_share"] == 0.25
     bad_share = client.post("/api/v1/iterations", headers=admin.headers, json=asked | {"uniform_share": 1.5})
     assert bad_share.status_code == 422 and "uniform_share" in bad_share.json()["detail"]
+
+
+def test_unseen_tasks_are_some_of_the_iterations_tasks_and_not_all_of_them(client, admin):
+    two = BODY | {"tasks": ["HandOver", "CatchUnderarm"]}
+    for needle, body in {
+        "unseen_tasks: 'Pen' is not one of this iteration's tasks": two | {"unseen_tasks": ["Pen"]},
+        "unseen_tasks: each task at most once": two | {"unseen_tasks": ["CatchUnderarm", "CatchUnderarm"]},
+        "unseen_tasks: every task is unseen": two | {"unseen_tasks": ["CatchUnderarm", "HandOver"]},
+    }.items():
+        response = client.post("/api/v1/iterations", headers=admin.headers, json=body)
+        assert response.status_code == 422 and needle in response.text, response.text
+    accepted = client.post(
+        "/api/v1/iterations", headers=admin.headers, json=two | {"unseen_tasks": ["CatchUnderarm"]}
+    )
+    assert accepted.status_code == 202, accepted.text
+    detail = client.get(f"/api/v1/iterations/{accepted.json()['id']}", headers=admin.headers).json()
+    assert detail["config"]["unseen_tasks"] == ["CatchUnderarm"]

@@ -381,3 +381,22 @@ def test_ppo_jobs_whose_envs_step_on_a_cuda_warp_device_go_to_the_gpu_queue(db):
     advance_iteration(db, make_iteration(db, on_cpu), send)
     sent = send.take()
     assert [send.queues[a[1]] for _, a in sent] == [None, None]
+
+
+def test_an_unseen_task_is_trained_and_rolled_out_but_kept_out_of_the_train_batch(db):
+    send = Outbox()
+    unseen = CONFIG["tasks"][1]
+    iteration_id = make_iteration(db, CONFIG | {"unseen_tasks": [unseen], "pairs_per_batch": 4})
+    phase = advance_iteration(db, iteration_id, send)
+    while phase != "labeling":
+        play(db, send.take())
+        phase = advance_iteration(db, iteration_id, send)
+    with db.session() as session:
+        owner = {t.id: t.task for t in session.scalars(select(Trajectory))}
+        batch = session.scalars(select(Batch).where(Batch.iteration_id == iteration_id)).one()
+        pairs = session.scalars(select(Pair).where(Pair.batch_id == batch.id)).all()
+    # Its policies were trained and rolled out like the seen task's ...
+    assert sorted(set(owner.values())) == sorted(CONFIG["tasks"])
+    # ... but the batch (all the pairs the seen task has: 2 policies x 2 rollouts each) holds none of it.
+    assert len(pairs) == 4 and {p.task for p in pairs} == {CONFIG["tasks"][0]}
+    assert all(owner[p.trajectory_a_id] == owner[p.trajectory_b_id] == p.task for p in pairs)
