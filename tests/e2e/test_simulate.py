@@ -129,14 +129,15 @@ def _report(out, k):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)
+@pytest.mark.timeout(2700)  # the fixture's training (at most 900 s) and the loop (1500 s)
 def test_simulate_fine_tunes_competent_originals_with_the_papers_objective(tmp_path, competent_handover):
     config = tmp_path / "acceptance.json"
     config.write_text(json.dumps(ACCEPTANCE | {"pretrained": {"HandOver": str(competent_handover)}}))
     out = tmp_path / "report"
     command = [sys.executable, "-m", "dexprefs.cli", "simulate", "--config", str(config), "--out", str(out)]
-    # The loop took 20-23 minutes beside three other studies on the 2 cores; alone, well under the limit.
-    run = _run(command, _child_env(tmp_path), 1020, "dexprefs simulate")
+    # At 4 seeds x 16 rollouts the loop took 12.4 minutes beside one niced training run on the 2
+    # cores and over 17 beside two; the last CI run took 3.3 minutes at 3 x 8.
+    run = _run(command, _child_env(tmp_path), 1500, "dexprefs simulate")
     logs = "".join(p.read_text()[-3000:] for p in (out / "logs").glob("*.log")) if out.exists() else ""
     assert run.returncode == 0, run.stderr[-4000:] + logs
 

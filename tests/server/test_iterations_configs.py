@@ -8,7 +8,9 @@ import json
 import pytest
 
 
-@pytest.mark.parametrize(("name", "iterations"), [("study.json", 4), ("study-short.json", 2)])
+@pytest.mark.parametrize(
+    ("name", "iterations"), [("study.json", 4), ("study-short.json", 2), ("study-finetune.json", 2)]
+)
 def test_the_study_configs_are_valid_simulations_whose_fine_tuning_keeps_the_final_std(name, iterations):
     from pathlib import Path
 
@@ -26,17 +28,27 @@ def test_the_study_configs_are_valid_simulations_whose_fine_tuning_keeps_the_fin
     assert "env_steps" in merged and merged["env_steps"] == body.finetune_ppo["env_steps"]
     finetune = config_for_task(body.tasks[0], **merged, seed=0)
     assert finetune.variant == "none"  # the originals' diversity term is theirs alone
-    # A schedule restarts at init_noise_std: the fine-tune must start where the originals ended.
-    assert finetune.init_noise_std == finetune.final_noise_std == originals.final_noise_std
+    # A schedule restarts at init_noise_std: the fine-tune must start where the originals ended,
+    # at their final std or at its start checkpoint's own, on a schedule that does not restart.
+    if finetune.noise_std_from_start:
+        assert finetune.adaptive_lr and not finetune.anneal_lr and finetune.init_optimizer
+    else:
+        assert finetune.init_noise_std == finetune.final_noise_std == originals.final_noise_std
     assert finetune.total_iterations < originals.total_iterations and study.iterations == iterations
     assert len(study.teachers) == 2 and body.finetune == {"alpha": 0.2}
     # The paper's baselines at equal budget, when the study runs them: task reward only, the
     # RM-only objective at the paper's beta and reward engineering (actuator effort).
     arms = {arm.name: arm.finetune for arm in study.arms}
-    assert arms in ({}, {
+    baselines = {
         "task-only": {"variant": "task"}, "rm-only": {"variant": "kl_ablation", "beta": 20.0},
         "effort": {"variant": "reward_engineering"},
-    })  # fmt: skip
+    }  # fmt: skip
+    assert all(baselines[name] == finetune for name, finetune in arms.items()), arms
+    # Seen and unseen as the paper split them; an unseen task never enters a train batch.
+    import sim
+
+    assert set(body.unseen_tasks) <= set(sim.UNSEEN_TASKS)
+    assert set(body.tasks) - set(body.unseen_tasks) <= set(sim.SEEN_TASKS)
 
 
 def test_the_smoke_and_acceptance_configs_are_valid_iterations():
