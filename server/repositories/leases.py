@@ -42,8 +42,7 @@ from sqlalchemy import (
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.dml import ReturningInsert
-from sqlalchemy.sql.elements import BindParameter
-from sqlalchemy.sql.selectable import Exists
+from sqlalchemy.sql.elements import BindParameter, ColumnElement
 
 from server.db.base import table_of
 from server.db.models import Label, Lease, Pair, Trajectory
@@ -96,34 +95,38 @@ _EXTEND = (
 _PAIR_BY_ID = select(*PAIR_COLUMNS).where(pair_table.c.id == bindparam("pair_id"))
 
 
-def _labelled_by_me() -> Exists:
-    """The pair row has a label of the ``labeler_id`` parameter."""
-    return exists().where(
+def _open_to_me() -> tuple[ColumnElement[bool], ...]:
+    """The conditions on a pair row under which the ``labeler_id`` parameter may take it, leases
+    aside: it still wants labels, has none of theirs, is not another labeler's repeat, is past its
+    ``not_before`` and outside ``exclude``."""
+    labelled_by_me = exists().where(
         and_(label_table.c.pair_id == pair_table.c.id, label_table.c.labeler_id == bindparam("labeler_id"))
+    )
+    return (
+        # A literal 0, not a bound parameter: a plan made without the value (PostgreSQL's
+        # generic plans of prepared statements) can then still prove that the partial index
+        # ix_pair_queue (WHERE labels_missing > 0) covers the query.
+        pair_table.c.labels_missing > literal_column("0"),
+        ~labelled_by_me,
+        or_(pair_table.c.repeat_for_id.is_(None), pair_table.c.repeat_for_id == bindparam("labeler_id")),
+        or_(pair_table.c.not_before.is_(None), pair_table.c.not_before <= bindparam("now")),
+        pair_table.c.id.not_in(_EXCLUDE),
+    )
+
+
+def _leased_by_another() -> ColumnElement[bool]:
+    """A lease row of another labeler than ``labeler_id`` that has not expired by ``now``."""
+    return and_(
+        lease_table.c.expires_at > bindparam("now"), lease_table.c.labeler_id != bindparam("labeler_id")
     )
 
 
 def _candidates(lock: bool) -> Select:
     """The queue query: PAIR_COLUMNS and labels_missing of the open pairs a labeler may take."""
-    labelled_by_me = _labelled_by_me()
-    held_by_other = exists().where(
-        and_(
-            lease_table.c.pair_id == pair_table.c.id,
-            lease_table.c.expires_at > bindparam("now"),
-            lease_table.c.labeler_id != bindparam("labeler_id"),
-        )
-    )
+    held_by_other = exists().where(and_(lease_table.c.pair_id == pair_table.c.id, _leased_by_another()))
     query = (
         select(*PAIR_COLUMNS, pair_table.c.labels_missing)
-        # A literal 0, not a bound parameter: a plan made without the value (PostgreSQL's
-        # generic plans of prepared statements) can then still prove that the partial index
-        # ix_pair_queue (WHERE labels_missing > 0) covers the query.
-        .where(pair_table.c.labels_missing > literal_column("0"), ~labelled_by_me, ~held_by_other)
-        .where(
-            or_(pair_table.c.repeat_for_id.is_(None), pair_table.c.repeat_for_id == bindparam("labeler_id"))
-        )
-        .where(or_(pair_table.c.not_before.is_(None), pair_table.c.not_before <= bindparam("now")))
-        .where(pair_table.c.id.not_in(_EXCLUDE))
+        .where(*_open_to_me(), ~held_by_other)
         # Both keys descending so that one backward scan of ix_pair_queue serves the query.
         .order_by(pair_table.c.labels_missing.desc(), pair_table.c.id.desc())
         .limit(bindparam("limit"))
@@ -140,19 +143,10 @@ _CANDIDATES = {True: _candidates(lock=True), False: _candidates(lock=False)}
 
 def _soonest_release() -> Select:
     """The earliest expiry of other labelers' leases on open pairs this labeler may take later."""
-    labelled_by_me = _labelled_by_me()
     return (
         select(func.min(lease_table.c.expires_at))
         .select_from(pair_table.join(lease_table, lease_table.c.pair_id == pair_table.c.id))
-        .where(pair_table.c.labels_missing > literal_column("0"), ~labelled_by_me)
-        .where(
-            lease_table.c.expires_at > bindparam("now"), lease_table.c.labeler_id != bindparam("labeler_id")
-        )
-        .where(
-            or_(pair_table.c.repeat_for_id.is_(None), pair_table.c.repeat_for_id == bindparam("labeler_id"))
-        )
-        .where(or_(pair_table.c.not_before.is_(None), pair_table.c.not_before <= bindparam("now")))
-        .where(pair_table.c.id.not_in(_EXCLUDE))
+        .where(*_open_to_me(), _leased_by_another())
     )
 
 
