@@ -74,8 +74,8 @@ def asks_for_cuda(device: object) -> bool:
 def job_queue(session: Session, job: Job, config: dict[str, Any]) -> str | None:
     """``gpu`` for a training job whose config asks for a CUDA device, else None (the task name's
     queue): a PPO job by its policy's config (the PPO config the worker trains with, a fine-tune's
-    merged one included: ``device``, or ``sim_backend`` "warp" on a CUDA ``sim_device``), an RM job (train or the warm-up of pair selection) by the iteration's
-    ``rm.device``."""
+    merged one included: ``device``, or ``sim_backend`` "warp" on a CUDA ``sim_device``), an RM
+    job (train or the warm-up of pair selection) by the iteration's ``rm.device``."""
     if job.kind == TRAIN_POLICY:
         policy = session.get(Policy, job.target_id)
         ppo = (policy.config or {}) if policy is not None else {}
